@@ -1,0 +1,54 @@
+"""Configuration dataclasses shared by preprocessing, the model and inference."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, TypeVar
+
+from leader.errors import ConfigError
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class ProjectionConfig:
+    """Spatial transformation parameters (paper eq. geo_proj and the voxelization after it).
+
+    ``azimuth_bins`` is L_x = 2*pi*s/delta, so the scale is s = L_x * delta / (2*pi).
+    """
+
+    voxel_size: float = 0.2
+    azimuth_bins: int = 1024
+    min_range: float = 1.0
+    max_range: float = 100.0
+
+    def __post_init__(self) -> None:
+        if not self.voxel_size > 0:
+            raise ConfigError(f"voxel_size: expected > 0, got {self.voxel_size}")
+        if self.azimuth_bins < 2:
+            raise ConfigError(f"azimuth_bins: expected >= 2, got {self.azimuth_bins}")
+        if not 0 <= self.min_range < self.max_range:
+            raise ConfigError(
+                f"min_range/max_range: expected 0 <= min < max, got {self.min_range}, "
+                f"{self.max_range}"
+            )
+
+    @property
+    def scale(self) -> float:
+        """s of eq. geo_proj: metres of projected azimuth per radian."""
+        return self.azimuth_bins * self.voxel_size / (2.0 * math.pi)
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """Plain-dict form of a (nested) config dataclass, for JSON files next to results."""
+    return asdict(config)
+
+
+def from_dict(cls: type[T], data: dict[str, Any]) -> T:
+    """Build ``cls`` from a dict, rejecting unknown keys with a clear message."""
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = set(data) - known
+    if unknown:
+        raise ConfigError(f"{cls.__name__}: unknown keys {sorted(unknown)}")
+    return cls(**data)

@@ -1,0 +1,1 @@
+"""Float64 geometry: SE(3), ground rectification, cylindrical projection, voxelization."""

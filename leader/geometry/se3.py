@@ -1,0 +1,195 @@
+"""SE(3) and SO(3) utilities in float64.
+
+Poses are 4x4 homogeneous matrices ``T_44`` mapping points of a local frame into a parent frame:
+``p_parent = R @ p_local + t``. Euler angles follow the convention of NCLT and the Oxford
+RobotCar SDK: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from leader.errors import GeometryError
+
+F64 = NDArray[np.float64]
+
+
+def as_points(points: ArrayLike, name: str = "points") -> F64:
+    """Return ``points`` as a finite float64 (N, 3) array or raise GeometryError."""
+    pts_n3 = np.asarray(points, dtype=np.float64)
+    if pts_n3.ndim != 2 or pts_n3.shape[1] != 3:
+        raise GeometryError(f"{name}: expected shape (N, 3), got {pts_n3.shape}")
+    if not np.all(np.isfinite(pts_n3)):
+        raise GeometryError(f"{name}: contains NaN or infinite values")
+    return pts_n3
+
+
+def make_pose(R_33: ArrayLike, t_3: ArrayLike) -> F64:
+    """Assemble a 4x4 pose from a rotation matrix and a translation vector."""
+    T_44 = np.eye(4)
+    T_44[:3, :3] = np.asarray(R_33, dtype=np.float64)
+    T_44[:3, 3] = np.asarray(t_3, dtype=np.float64).reshape(3)
+    return T_44
+
+
+def invert(T_44: ArrayLike) -> F64:
+    """Inverse of a rigid transform, using the transpose of its rotation."""
+    T = np.asarray(T_44, dtype=np.float64)
+    R_t = T[:3, :3].T
+    return make_pose(R_t, -R_t @ T[:3, 3])
+
+
+def transform(T_44: ArrayLike, points_n3: ArrayLike) -> F64:
+    """Apply a rigid transform to (N, 3) points."""
+    T = np.asarray(T_44, dtype=np.float64)
+    pts = np.asarray(points_n3, dtype=np.float64)
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def rot_x(angle: float) -> F64:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle: float) -> F64:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle: float) -> F64:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def euler_to_matrix(roll: float, pitch: float, yaw: float) -> F64:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the NCLT / Oxford SDK convention."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def matrix_to_euler(R_33: ArrayLike) -> tuple[float, float, float]:
+    """Inverse of :func:`euler_to_matrix`: (roll, pitch, yaw) with pitch in [-pi/2, pi/2]."""
+    R = np.asarray(R_33, dtype=np.float64)
+    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    if abs(R[2, 0]) < 1.0 - 1e-12:
+        roll = float(np.arctan2(R[2, 1], R[2, 2]))
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    else:  # gimbal lock: roll and yaw are coupled, put everything into yaw
+        roll = 0.0
+        yaw = float(np.arctan2(-R[0, 1], R[1, 1]))
+    return roll, pitch, yaw
+
+
+def pose_from_xyzrpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> F64:
+    """Pose from a translation and NCLT/Oxford-convention Euler angles."""
+    return make_pose(euler_to_matrix(roll, pitch, yaw), (x, y, z))
+
+
+def xyzrpy_from_pose(T_44: ArrayLike) -> tuple[float, float, float, float, float, float]:
+    """(x, y, z, roll, pitch, yaw) of a pose; inverse of :func:`pose_from_xyzrpy`."""
+    T = np.asarray(T_44, dtype=np.float64)
+    roll, pitch, yaw = matrix_to_euler(T[:3, :3])
+    return float(T[0, 3]), float(T[1, 3]), float(T[2, 3]), roll, pitch, yaw
+
+
+def skew(v_3: ArrayLike) -> F64:
+    """Cross-product matrix [v]x."""
+    x, y, z = np.asarray(v_3, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def axis_angle_to_matrix(axis_3: ArrayLike, angle: float) -> F64:
+    """Rodrigues' formula exp(angle [axis]x) for a unit axis."""
+    K = skew(axis_3)
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def rotation_angle_deg(R_a: ArrayLike, R_b: ArrayLike) -> float:
+    """Geodesic angle in degrees between two rotations, arccos((tr(Ra^T Rb) - 1) / 2)."""
+    R_rel = np.asarray(R_a, dtype=np.float64).T @ np.asarray(R_b, dtype=np.float64)
+    cos = np.clip((np.trace(R_rel) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.degrees(np.arccos(cos)))
+
+
+def pose_error(T_est: ArrayLike, T_gt: ArrayLike) -> tuple[float, float]:
+    """(translation error in metres, rotation error in degrees) between two poses."""
+    A = np.asarray(T_est, dtype=np.float64)
+    B = np.asarray(T_gt, dtype=np.float64)
+    return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), rotation_angle_deg(A[:3, :3], B[:3, :3])
+
+
+def project_to_so3(M_33: ArrayLike) -> F64:
+    """Nearest rotation matrix (Frobenius norm) via SVD, with det = +1."""
+    U, _, Vt = np.linalg.svd(np.asarray(M_33, dtype=np.float64))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def is_rotation(R_33: ArrayLike, tol: float = 1e-9) -> bool:
+    """True when R is orthonormal with determinant +1 within ``tol``."""
+    R = np.asarray(R_33, dtype=np.float64)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        return False
+    return bool(np.abs(R.T @ R - np.eye(3)).max() <= tol and abs(np.linalg.det(R) - 1.0) <= tol)
+
+
+def random_rotation(rng: np.random.Generator) -> F64:
+    """Uniformly distributed rotation (from a random unit quaternion)."""
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    return quaternion_to_matrix(q)
+
+
+def random_pose(rng: np.random.Generator, translation_scale: float = 10.0) -> F64:
+    """Uniform rotation and Gaussian translation with the given scale."""
+    return make_pose(random_rotation(rng), rng.normal(scale=translation_scale, size=3))
+
+
+def quaternion_to_matrix(q_4: ArrayLike) -> F64:
+    """Rotation matrix of a (w, x, y, z) quaternion (normalised first)."""
+    w, x, y, z = np.asarray(q_4, dtype=np.float64) / np.linalg.norm(q_4)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quaternion(R_33: ArrayLike) -> F64:
+    """(w, x, y, z) unit quaternion with w >= 0 of a rotation matrix."""
+    R = np.asarray(R_33, dtype=np.float64)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s,
+                      (R[1, 0] - R[0, 1]) / s])
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = np.empty(4)
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+def interpolate_pose(T_a: ArrayLike, T_b: ArrayLike, alpha: float) -> F64:
+    """Pose between T_a (alpha = 0) and T_b (alpha = 1): SLERP on rotation, linear translation."""
+    A = np.asarray(T_a, dtype=np.float64)
+    B = np.asarray(T_b, dtype=np.float64)
+    qa, qb = matrix_to_quaternion(A[:3, :3]), matrix_to_quaternion(B[:3, :3])
+    if np.dot(qa, qb) < 0:
+        qb = -qb
+    dot = float(np.clip(np.dot(qa, qb), -1.0, 1.0))
+    theta = np.arccos(dot)
+    if theta < 1e-9:
+        q = qa + alpha * (qb - qa)
+    else:
+        q = (np.sin((1 - alpha) * theta) * qa + np.sin(alpha * theta) * qb) / np.sin(theta)
+    t = (1 - alpha) * A[:3, 3] + alpha * B[:3, 3]
+    return make_pose(quaternion_to_matrix(q), t)
