@@ -1,0 +1,88 @@
+"""Kernel offsets and neighbour maps (which input feeds which output through which weight).
+
+A map is stored per kernel offset as pairs ``(in_index, out_index)``, concatenated and split by
+``ptr`` like CSR. Lookups hash voxel coordinates into sorted int64 keys and use
+``torch.searchsorted``; along a cyclic axis the neighbour coordinate is taken modulo the period,
+which equals the paper's cyclic padding (eq. cyclic_padding) without materialising padded points.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import torch
+
+from leader.errors import SparseError
+
+
+def kernel_offsets(kernel_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """Offsets (K, 3) of a cubic kernel in kernel units, in itertools.product order.
+
+    Odd sizes are centred (-(k-1)/2 .. (k-1)/2, like a dense conv with 'same' padding); even
+    sizes run 0 .. k-1 (like a dense conv without padding, the MinkowskiEngine convention).
+    """
+    if kernel_size < 1:
+        raise SparseError(f"kernel_size: expected >= 1, got {kernel_size}")
+    first = -(kernel_size - 1) // 2 if kernel_size % 2 else 0
+    axis = range(first, first + kernel_size)
+    return torch.tensor(list(itertools.product(axis, axis, axis)), dtype=torch.int64,
+                        device=device)
+
+
+@dataclass(frozen=True)
+class KernelMap:
+    """Input/output index pairs per kernel offset.
+
+    ``in_index[ptr[k]:ptr[k+1]]`` feed ``out_index[ptr[k]:ptr[k+1]]`` through weight ``k``.
+    ``identity[k]`` marks an offset whose pairs are exactly ``arange(n_in) -> arange(n_out)``
+    (the centre of a submanifold kernel), which the ops run as one dense matmul.
+    """
+
+    in_index: torch.Tensor
+    out_index: torch.Tensor
+    ptr: list[int]
+    identity: list[bool]
+    n_in: int
+    n_out: int
+
+    @property
+    def volume(self) -> int:
+        return len(self.ptr) - 1
+
+    def pairs(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        lo, hi = self.ptr[k], self.ptr[k + 1]
+        return self.in_index[lo:hi], self.out_index[lo:hi]
+
+    def transposed(self) -> KernelMap:
+        """The same pairs with inputs and outputs swapped (for the transposed operator)."""
+        return KernelMap(self.out_index, self.in_index, self.ptr, self.identity, self.n_out,
+                         self.n_in)
+
+
+def build_kernel_map(
+    query_keys_n: torch.Tensor,
+    query_delta_nk: torch.Tensor,
+    source_sorted_keys: torch.Tensor,
+) -> KernelMap:
+    """Look up ``query_keys + delta`` among the source keys; one pair list per offset column.
+
+    ``query_delta_nk`` holds, per query row and kernel offset, the key difference to the wanted
+    source coordinate (already wrapped along the cyclic axis by the caller).
+    """
+    n_query, volume = query_delta_nk.shape
+    n_source = source_sorted_keys.shape[0]
+    wanted_nk = query_keys_n[:, None] + query_delta_nk
+    pos_nk = torch.searchsorted(source_sorted_keys, wanted_nk.reshape(-1)).reshape(n_query, volume)
+    pos_nk = pos_nk.clamp_(max=max(n_source - 1, 0))
+    hit_nk = source_sorted_keys[pos_nk] == wanted_nk if n_source else torch.zeros_like(
+        wanted_nk, dtype=torch.bool)
+    # Column-major walk: all pairs of offset 0, then offset 1, ... (CSR by offset).
+    hit_kn = hit_nk.t()
+    k_idx, q_idx = torch.nonzero(hit_kn, as_tuple=True)
+    in_index = pos_nk.t()[k_idx, q_idx]
+    counts = torch.bincount(k_idx, minlength=volume).tolist()
+    ptr = [0, *itertools.accumulate(counts)]
+    identity = [False] * volume
+    return KernelMap(in_index.contiguous(), q_idx.contiguous(), ptr, identity, n_source,
+                     n_query)

@@ -1,0 +1,145 @@
+"""Each sparse op equals a dense conv3d / max_pool3d / conv_transpose3d reference with circular
+padding along azimuth, forward and backward (gradcheck in float64)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+
+from leader.errors import SparseError
+from leader.sparse import (
+    CoordinateSpace,
+    SparseTensor,
+    sparse_conv,
+    sparse_conv_transpose,
+    sparse_max_pool,
+)
+from tests.sparse_reference import (
+    dense_conv,
+    dense_conv_transpose,
+    dense_max_pool,
+    densify,
+    gather_dense,
+    random_grid,
+    sparse_at,
+)
+
+SHAPE = (2, 8, 5, 4)  # batch, azimuth, radial, height
+CONV_CASES = [  # kernel, stride, dilation
+    (3, 1, 1), (3, 1, 2), (2, 1, 1), (2, 1, 2), (2, 2, 1), (3, 2, 1), (1, 1, 1),
+]
+
+
+@pytest.mark.parametrize("cyclic", [True, False])
+@pytest.mark.parametrize(("kernel", "stride", "dilation"), CONV_CASES)
+@pytest.mark.parametrize("in_stride", [1, 2])
+def test_conv_matches_dense(kernel, stride, dilation, cyclic, in_stride):
+    coords, feats = random_grid(kernel * 7 + stride, SHAPE, 0.35, 3, scale=in_stride)
+    x = sparse_at(coords, feats, SHAPE[1] * in_stride, in_stride)
+    w = torch.randn(kernel**3, 3, 2, dtype=torch.float64)
+    y = sparse_conv(x, w, kernel, stride, dilation, cyclic)
+    ref = dense_conv(densify(x, SHAPE), w, kernel, stride, dilation, cyclic)
+    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, y.stride))
+
+
+@pytest.mark.parametrize("cyclic", [True, False])
+@pytest.mark.parametrize(("kernel", "stride", "dilation"), [(2, 2, 1), (3, 2, 1), (2, 1, 1),
+                                                             (3, 1, 2)])
+def test_max_pool_matches_dense(kernel, stride, dilation, cyclic):
+    coords, feats = random_grid(11 + kernel, SHAPE, 0.35, 4)
+    x = sparse_at(coords, feats, SHAPE[1], 1)
+    y = sparse_max_pool(x, kernel, stride, dilation, cyclic)
+    ref = dense_max_pool(densify(x, SHAPE, float("-inf")), kernel, stride, dilation, cyclic)
+    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, y.stride))
+
+
+@pytest.mark.parametrize("cyclic", [True, False])
+@pytest.mark.parametrize(("kernel", "stride", "dilation"), [(2, 2, 1), (2, 1, 1), (3, 1, 1),
+                                                             (2, 1, 2), (3, 2, 1)])
+def test_conv_transpose_matches_dense(kernel, stride, dilation, cyclic):
+    coords, _ = random_grid(23 + kernel, SHAPE, 0.4, 3)
+    space = CoordinateSpace(coords, SHAPE[1])
+    coarse_shape = (SHAPE[0], *(-(-s // stride) for s in SHAPE[1:]))
+    n_coarse = space.num(stride)
+    feats = torch.randn(n_coarse, 3, dtype=torch.float64)
+    x = SparseTensor(feats, space, stride)
+    w = torch.randn(kernel**3, 3, 2, dtype=torch.float64)
+    y = sparse_conv_transpose(x, w, kernel, stride, dilation, cyclic)
+    assert y.stride == 1
+    ref = dense_conv_transpose(densify(x, coarse_shape), w, kernel, stride, dilation, cyclic,
+                               SHAPE)
+    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, 1))
+
+
+def _gradcheck_input(seed, channels=2):
+    coords, feats = random_grid(seed, (2, 6, 4, 3), 0.4, channels)
+    return coords, feats.requires_grad_(True)
+
+
+@pytest.mark.parametrize(("kernel", "stride", "dilation"), [(3, 1, 1), (2, 2, 1), (3, 1, 2)])
+def test_conv_gradcheck(kernel, stride, dilation):
+    coords, feats = _gradcheck_input(kernel + dilation)
+    w = torch.randn(kernel**3, 2, 3, dtype=torch.float64, requires_grad=True)
+    space = CoordinateSpace(coords, 6)
+
+    def f(feats_, w_):
+        return sparse_conv(SparseTensor(feats_, space), w_, kernel, stride, dilation).feats
+
+    assert torch.autograd.gradcheck(f, (feats, w))
+
+
+@pytest.mark.parametrize(("kernel", "stride"), [(2, 2), (2, 1)])
+def test_conv_transpose_gradcheck(kernel, stride):
+    coords, _ = _gradcheck_input(5)
+    space = CoordinateSpace(coords, 6)
+    feats = torch.randn(space.num(stride), 2, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(kernel**3, 2, 3, dtype=torch.float64, requires_grad=True)
+
+    def f(feats_, w_):
+        return sparse_conv_transpose(SparseTensor(feats_, space, stride), w_, kernel,
+                                     stride).feats
+
+    assert torch.autograd.gradcheck(f, (feats, w))
+
+
+@pytest.mark.parametrize(("kernel", "stride"), [(2, 2), (3, 1)])
+def test_max_pool_gradcheck(kernel, stride):
+    coords, feats = _gradcheck_input(9, channels=3)
+    space = CoordinateSpace(coords, 6)
+
+    def f(feats_):
+        return sparse_max_pool(SparseTensor(feats_, space), kernel, stride).feats
+
+    assert torch.autograd.gradcheck(f, (feats,))
+
+
+@given(shift=st.integers(0, 7), seed=st.integers(0, 1000))
+def test_cyclic_conv_commutes_with_azimuth_shift(shift, seed):
+    coords, feats = random_grid(seed, SHAPE, 0.3, 3)
+    w = torch.randn(27, 3, 2, dtype=torch.float64)
+    y0 = sparse_conv(sparse_at(coords, feats, 8, 1), w, 3)
+    moved = coords.clone()
+    moved[:, 1] = (moved[:, 1] + shift) % 8
+    y1 = sparse_conv(sparse_at(moved, feats, 8, 1), w, 3)
+    expect = y0.coords.clone()
+    expect[:, 1] = (expect[:, 1] + shift) % 8
+    lookup = {tuple(c): i for i, c in enumerate(y1.coords.tolist())}
+    perm = torch.tensor([lookup[tuple(c)] for c in expect.tolist()])
+    assert torch.equal(y1.feats[perm], y0.feats)
+
+
+def test_bad_input_raises():
+    coords, feats = random_grid(0, SHAPE, 0.3, 3)
+    with pytest.raises(SparseError, match="duplicate"):
+        CoordinateSpace(torch.cat([coords, coords[:1]]), 8)
+    with pytest.raises(SparseError, match="azimuth"):
+        CoordinateSpace(coords + torch.tensor([0, 8, 0, 0]), 8)
+    with pytest.raises(SparseError, match="int64"):
+        CoordinateSpace(coords.float(), 8)
+    x = sparse_at(coords, feats, 8, 1)
+    with pytest.raises(SparseError, match="weight"):
+        sparse_conv(x, torch.randn(27, 4, 2, dtype=torch.float64), 3)
+    with pytest.raises(SparseError, match="divide"):
+        sparse_conv(x, torch.randn(8, 3, 2, dtype=torch.float64), 2, stride=16)
