@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
 from dataclasses import asdict, dataclass, fields
 from typing import Any, TypeVar
 
@@ -46,9 +48,25 @@ def to_dict(config: Any) -> dict[str, Any]:
 
 
 def from_dict(cls: type[T], data: dict[str, Any]) -> T:
-    """Build ``cls`` from a dict, rejecting unknown keys with a clear message."""
+    """Build ``cls`` from a (nested) dict, the inverse of :func:`to_dict`.
+
+    Nested dataclass fields are built recursively and lists become tuples where the field is a
+    tuple; unknown keys are rejected with a clear message.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
     known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
     unknown = set(data) - known
     if unknown:
         raise ConfigError(f"{cls.__name__}: unknown keys {sorted(unknown)}")
-    return cls(**data)
+    hints = typing.get_type_hints(cls)
+    return cls(**{k: _convert(hints.get(k), v) for k, v in data.items()})
+
+
+def _convert(hint: Any, value: Any) -> Any:
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint) and isinstance(value, dict):
+        return from_dict(hint, value)
+    origin = typing.get_origin(hint)
+    if (origin is tuple or hint is tuple) and isinstance(value, list):
+        return tuple(value)
+    return value

@@ -11,9 +11,11 @@ import numpy as np
 HDL32_ELEVATIONS_DEG = np.linspace(-30.67, 10.67, 32)
 
 
-def ray_directions(columns: int = 2170, elevations_deg=HDL32_ELEVATIONS_DEG) -> np.ndarray:
+def ray_directions(columns: int = 2170, elevations_deg=HDL32_ELEVATIONS_DEG,
+                   azimuth_offset: float = 0.0) -> np.ndarray:
+    """Unit rays; ``azimuth_offset`` (radians) turns every column, e.g. off the bin edges."""
     elev = np.deg2rad(np.asarray(elevations_deg))
-    az = np.linspace(-np.pi, np.pi, columns, endpoint=False)
+    az = np.linspace(-np.pi, np.pi, columns, endpoint=False) + azimuth_offset
     e, a = np.meshgrid(elev, az, indexing="ij")
     return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], -1).reshape(-1, 3)
 
@@ -41,10 +43,11 @@ def box_scene(seed: int, n_boxes: int = 40, extent: float = 80.0, sensor_height:
 
 
 def scan(seed: int = 0, columns: int = 2170, noise: float = 0.02, max_range: float = 100.0,
-         n_boxes: int = 40, sensor_height: float = 1.8) -> np.ndarray:
+         n_boxes: int = 40, sensor_height: float = 1.8, azimuth_offset: float = 0.0
+         ) -> np.ndarray:
     """(N, 4) float64 points x, y, z, intensity (0..255) in the sensor frame."""
     rng = np.random.default_rng(seed)
-    d_n3 = ray_directions(columns)
+    d_n3 = ray_directions(columns, azimuth_offset=azimuth_offset)
     t_n = np.full(len(d_n3), np.inf)
     down = d_n3[:, 2] < 0
     t_n[down] = sensor_height / -d_n3[down, 2]

@@ -44,7 +44,8 @@ def transform(T_44: ArrayLike, points_n3: ArrayLike) -> F64:
     """Apply a rigid transform to (N, 3) points."""
     T = np.asarray(T_44, dtype=np.float64)
     pts = np.asarray(points_n3, dtype=np.float64)
-    return pts @ T[:3, :3].T + T[:3, 3]
+    # A contiguous rotation operand: a transposed view is slow under threaded OpenBLAS.
+    return pts @ np.ascontiguousarray(T[:3, :3].T) + T[:3, 3]
 
 
 def rot_x(angle: float) -> F64:

@@ -1,0 +1,162 @@
+"""preprocess_scan end to end on synthetic scans, and the scene-coordinate targets."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+from test_geometry_scans import synthetic_scan
+
+from leader.config import ProjectionConfig, from_dict, to_dict
+from leader.errors import ConfigError, GeometryError
+from leader.geometry.cylindrical import project
+from leader.geometry.se3 import axis_angle_to_matrix, invert, pose_from_xyzrpy, rot_z, transform
+from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
+
+L = ProjectionConfig().azimuth_bins
+TILT = axis_angle_to_matrix([0.3, -0.9, 0.0] / np.linalg.norm([0.3, -0.9, 0.0]), 0.15)
+
+
+def _raw_scan(seed: int, R_tilt=TILT, **kwargs) -> np.ndarray:
+    scan = synthetic_scan(seed, R_tilt_33=R_tilt, **kwargs)
+    return np.column_stack([scan.points_n3, scan.intensity_n])
+
+
+def _with_out_of_range_points(raw: np.ndarray) -> np.ndarray:
+    extra = np.array([[0.3, 0.2, -0.1, 10.0], [1.0, 0.0, 0.0, 10.0], [150.0, 5.0, 2.0, 10.0]])
+    return np.vstack([raw, extra])
+
+
+def test_shapes_dtypes_and_index_conventions() -> None:
+    raw = _with_out_of_range_points(_raw_scan(0))
+    out = preprocess_scan(raw, PreprocessConfig())
+    m = out.coords_m3.shape[0]
+    assert out.coords_m3.dtype == np.int64 and out.coords_m3.shape == (m, 3)
+    assert out.features_m3.dtype == np.float32 and out.features_m3.shape == (m, 3)
+    assert out.points_m3.dtype == np.float64 and out.points_m3.shape == (m, 3)
+    assert out.T_plane_44.dtype == np.float64 and out.T_plane_44.shape == (4, 4)
+    assert out.rectified and out.n_ground > 0
+    assert out.n_input == len(raw) and out.n_in_range == len(raw) - 3
+    assert 1000 < m < out.n_in_range
+    assert np.all((out.coords_m3[:, 0] >= 0) & (out.coords_m3[:, 0] < L))
+    assert len(np.unique(out.coords_m3, axis=0)) == m
+    assert np.all(np.diff(np.lexsort(out.coords_m3.T[::-1])) == 1)  # sorted by voxel key
+
+
+def test_features_and_points_belong_to_the_kept_point() -> None:
+    config = PreprocessConfig()
+    raw = _raw_scan(1)
+    out = preprocess_scan(raw, config)
+    pts = out.points_m3
+    np.testing.assert_allclose(out.features_m3[:, 0], np.hypot(pts[:, 0], pts[:, 1]), rtol=1e-6)
+    np.testing.assert_allclose(out.features_m3[:, 1], pts[:, 2], rtol=1e-6, atol=1e-6)
+    # the kept points are input points, in the rectified frame
+    sensor = transform(invert(out.T_plane_44), pts)
+    dist, rows = cKDTree(raw[:, :3]).query(sensor)
+    assert dist.max() < 1e-9
+    np.testing.assert_allclose(out.features_m3[:, 2], raw[rows, 3] / 255.0, rtol=1e-6)
+    # their voxel is the one reported
+    p = config.projection
+    keys = np.floor(project(pts, p.scale) / p.voxel_size).astype(np.int64)
+    keys[:, 0] %= p.azimuth_bins
+    np.testing.assert_array_equal(keys, out.coords_m3)
+    low = pts[:, 2][out.features_m3[:, 1] < 0.4]
+    assert abs(np.median(low) - config.rectify.ground_z) < 0.05  # the ground height
+
+
+def _shift_match(a, b, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of a and b with equal voxel after shifting a's azimuth by k bins."""
+    shifted = a.coords_m3.copy()
+    shifted[:, 0] = np.mod(shifted[:, 0] + k, L)
+    key = lambda c: (c[:, 0] * 10_000 + c[:, 1]) * 10_000 + (c[:, 2] + 5_000)  # noqa: E731
+    _, ia, ib = np.intersect1d(key(shifted), key(b.coords_m3), return_indices=True)
+    return ia, ib
+
+
+def test_features_are_yaw_invariant_exactly_without_rectification() -> None:
+    """Yaw by whole bins: azimuth indices shift cyclically, features stay. A point within float
+    rounding (~1e-13 m) of a voxel boundary could in principle switch voxel; with these fixed
+    seeds none does, so the comparison is exact."""
+    config = PreprocessConfig(rectifier="none")
+    raw = _raw_scan(2, R_tilt=None)
+    k = 317
+    rotated = raw.copy()
+    rotated[:, :3] = raw[:, :3] @ rot_z(k * 2 * math.pi / L).T
+    a, b = preprocess_scan(raw, config), preprocess_scan(rotated, config)
+    assert a.coords_m3.shape == b.coords_m3.shape
+    ia, ib = _shift_match(a, b, k)
+    assert len(ia) == a.coords_m3.shape[0]
+    np.testing.assert_allclose(b.features_m3[ib], a.features_m3[ia], rtol=1e-6, atol=1e-6)
+
+
+def test_features_are_yaw_invariant_with_rectification() -> None:
+    """The same with Patchwork++ + RANSAC: the refit on all points makes T_plane equivariant up
+    to rounding, so voxels and features match (for these fixed seeds, as above)."""
+    config = PreprocessConfig()
+    raw = _raw_scan(3)
+    k = -200
+    rotated = raw.copy()
+    rotated[:, :3] = raw[:, :3] @ rot_z(k * 2 * math.pi / L).T
+    a, b = preprocess_scan(raw, config), preprocess_scan(rotated, config)
+    assert a.rectified and b.rectified and a.coords_m3.shape == b.coords_m3.shape
+    ia, ib = _shift_match(a, b, k)
+    assert len(ia) == len(a.coords_m3)
+    np.testing.assert_allclose(b.features_m3[ib], a.features_m3[ia], rtol=1e-6, atol=1e-6)
+
+
+def test_deterministic_and_fallback() -> None:
+    config = PreprocessConfig()
+    raw = _raw_scan(4)
+    a, b = preprocess_scan(raw, config), preprocess_scan(raw, config)
+    for name in ("coords_m3", "features_m3", "points_m3", "T_plane_44"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    no_ground = preprocess_scan(_raw_scan(5, R_tilt=None, ground=False), config)
+    assert not no_ground.rectified and np.array_equal(no_ground.T_plane_44, np.eye(4))
+    assert no_ground.coords_m3.shape[0] > 0
+
+
+def test_mean_reduction() -> None:
+    out = preprocess_scan(_raw_scan(6), PreprocessConfig(reduce="mean"))
+    assert out.features_m3.dtype == np.float32 and out.points_m3.shape == out.coords_m3.shape
+    assert np.all(out.features_m3[:, 2] <= 1.0)  # mean of scaled intensities
+
+
+def test_input_validation_names_the_field() -> None:
+    with pytest.raises(GeometryError, match="points_xyzi_n4"):
+        preprocess_scan(np.zeros((10, 3)), PreprocessConfig())
+    raw = _raw_scan(7)
+    raw[5, 3] = math.nan
+    with pytest.raises(GeometryError, match=r"points_xyzi_n4.*\['i'\]"):
+        preprocess_scan(raw, PreprocessConfig())
+    with pytest.raises(ConfigError, match="rectifier"):
+        PreprocessConfig(rectifier="ransac")
+    with pytest.raises(ConfigError, match="reduce"):
+        PreprocessConfig(reduce="max")
+
+
+def test_config_round_trip() -> None:
+    config = PreprocessConfig(rectifier="none", reduce="mean", intensity_scale=0.5)
+    assert from_dict(PreprocessConfig, to_dict(config)) == config
+
+
+def test_scene_coordinate_targets_at_utm_scale() -> None:
+    raw = _raw_scan(8)
+    out = preprocess_scan(raw, PreprocessConfig())
+    T_gt = pose_from_xyzrpy(620_000.25, 5_735_700.5, -110.0, 0.01, -0.02, 2.5)  # Oxford-like
+    center = np.array([620_000.0, 5_735_000.0, -300.0])
+    c_w = scene_coordinate_targets(out.points_m3, T_gt, out.T_plane_44, center)
+    assert c_w.dtype == np.float64 and c_w.shape == out.points_m3.shape
+    sensor = transform(invert(out.T_plane_44), out.points_m3)
+    R, t = T_gt[:3, :3], T_gt[:3, 3]
+    expected = sensor @ R.T + (t - center)  # t - center is exact in float64 here
+    assert np.abs(c_w - expected).max() < 1e-9
+    world = transform(T_gt, sensor)
+    assert np.abs((world - center) - c_w).max() < 1e-6  # same points, micrometre agreement
+    with pytest.raises(GeometryError, match="T_gt_44"):
+        scene_coordinate_targets(out.points_m3, np.eye(3), out.T_plane_44, center)
+    with pytest.raises(GeometryError, match="center_3"):
+        scene_coordinate_targets(out.points_m3, T_gt, out.T_plane_44, [0.0, 1.0])
+    with pytest.raises(GeometryError, match="local_points_m3"):
+        scene_coordinate_targets(np.zeros((3, 2)), T_gt, out.T_plane_44, center)
