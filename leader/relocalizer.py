@@ -1,0 +1,129 @@
+"""Inference facade: one LiDAR scan in, a 6-DoF world pose out.
+
+``Relocalizer.predict`` reads as the paper's pipeline:
+scan -> rectify -> project -> voxelize (``preprocess_scan``) -> encode -> regress (the network)
+-> recover (eq. inv_proj) -> select (eq. selection) -> solve (eq. ransac) -> compensate
+(eq. pose_comp).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike, NDArray
+
+from leader.checkpoint import load_checkpoint
+from leader.config import ProjectionConfig
+from leader.geometry.cylindrical import unproject
+from leader.geometry.voxelize import voxel_centres
+from leader.model.network import LeaderNet, NetworkOutput
+from leader.pose import RansacParams, SC2PCRParams, compensate_pose, select_reliable, solve_pose
+from leader.preprocess import PreprocessConfig, PreprocessedScan, preprocess_scan
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """Selection and solver settings (eq. selection, eq. ransac)."""
+
+    solver: str = "sc2pcr"
+    solver_params: SC2PCRParams | RansacParams | None = None
+    select_ratio: float = 0.5
+    min_points: int = 50
+
+
+@dataclass
+class Prediction:
+    """Result of one scan. ``voxel_coords`` are encoder-output voxel indices (azimuth first),
+    ``scene_coords`` the predicted world coordinates of those voxels, ``selected`` the indices
+    the solver used, ``pose`` the sensor-to-world pose T_final (float64)."""
+
+    pose: F64
+    pose_rectified: F64
+    T_plane: F64
+    rectified: bool
+    voxel_coords: NDArray[np.int64]
+    local_points: F64
+    scene_coords: F64
+    reliability: NDArray[np.float32]
+    selected: NDArray[np.int64]
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        yield
+        self.ms[name] = (time.perf_counter() - t0) * 1e3
+
+
+def recover_local_points(coords_m3: ArrayLike, stride: int, projection: ProjectionConfig) -> F64:
+    """Eq. inv_proj on encoder-output voxel centres q = (C + stride/2) * delta."""
+    q_m3 = voxel_centres(coords_m3, projection.voxel_size, stride)
+    return unproject(q_m3, projection.scale)
+
+
+def regress(model: LeaderNet, scan: PreprocessedScan) -> NetworkOutput:
+    """Encode and regress one preprocessed scan (no gradient)."""
+    x = model.make_input([torch.from_numpy(scan.coords_m3)],
+                         [torch.from_numpy(scan.features_m3)])
+    with torch.inference_mode():
+        return model(x)
+
+
+class Relocalizer:
+    """A trained LeaderNet plus the preprocessing and solver it is used with."""
+
+    def __init__(self, model: LeaderNet, scene_center: ArrayLike = (0.0, 0.0, 0.0),
+                 preprocess: PreprocessConfig | None = None,
+                 inference: InferenceConfig | None = None) -> None:
+        self.model = model.eval()
+        self.scene_center = np.asarray(scene_center, dtype=np.float64).reshape(3)
+        self.preprocess = preprocess or PreprocessConfig(projection=model.config.projection)
+        self.inference = inference or InferenceConfig()
+        if self.preprocess.projection != model.config.projection:
+            raise ValueError("preprocess.projection must equal the model's projection config")
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike[str], device: torch.device | str = "cpu",
+                        inference: InferenceConfig | None = None, **preprocess_overrides: Any
+                        ) -> Relocalizer:
+        """Load a checkpoint; keyword arguments replace fields of its PreprocessConfig."""
+        from dataclasses import replace
+
+        ckpt = load_checkpoint(path)
+        preprocess = replace(ckpt.preprocess, **preprocess_overrides)
+        return cls(ckpt.build_model(device), ckpt.scene_center, preprocess, inference)
+
+    def predict(self, points_xyzi: ArrayLike) -> Prediction:
+        """Relocalize one scan of (N, 4) points x, y, z, intensity in the sensor frame."""
+        timer = _Timer()
+        with timer("preprocess"):  # range filter -> rectify -> project -> voxelize
+            scan = preprocess_scan(points_xyzi, self.preprocess)
+        with timer("network"):  # encode -> regress
+            out = regress(self.model, scan)
+        with timer("select"):  # eq. inv_proj, then eq. selection
+            coords_m3 = out.coords_m4[:, 1:].cpu().numpy()
+            local_m3 = recover_local_points(coords_m3, out.stride, self.preprocess.projection)
+            world_m3 = out.xyz_m3.double().cpu().numpy() + self.scene_center
+            u_m = out.u_m.float().cpu().numpy()
+            selected = select_reliable(u_m, self.inference.select_ratio,
+                                       self.inference.min_points)
+        with timer("solve"):  # eq. ransac, then eq. pose_comp
+            T_star = solve_pose(local_m3[selected], world_m3[selected], self.inference.solver,
+                                reliability=u_m[selected], params=self.inference.solver_params)
+            pose = compensate_pose(T_star, scan.T_plane_44)
+        timer.ms["total"] = sum(timer.ms.values())
+        return Prediction(pose, T_star, scan.T_plane_44, scan.rectified, coords_m3, local_m3,
+                          world_m3, u_m, selected, timer.ms)
