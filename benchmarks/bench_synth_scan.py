@@ -1,0 +1,105 @@
+"""Scans per second of the synthetic LiDAR pipeline against the bare ray cast of the same rays.
+
+Per scan the pipeline builds the world rays of one HDL-32E revolution (32 x 2170 = 69,440
+rays), casts them (Open3D), refines ranges in float64, draws range noise, ray drop and
+intensities, and assembles the Scan; an optional ``writer(scan)`` hook (the dataset writer,
+added by ``synth/generate.py``) runs inside the timed loop. The bare cast is
+``RaycastingScene.cast_rays`` on a prepared float32 ray tensor for the same pose, timed
+interleaved with the pipeline in the same run so that machine load affects both alike.
+
+    python benchmarks/bench_synth_scan.py [--preset tiny] [--scans 60] [--threads 2] [--cores 2]
+
+``--cores`` pins the process to that many CPUs (Linux), so a bigger machine measures the
+2-core figure; timings on a shared machine are indicative only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from synth.city import generate_city, preset
+from synth.raycast import Open3DBackend
+from synth.sensor import Scan, SensorModel
+
+
+def _poses(city, n: int) -> list[np.ndarray]:
+    """Sensor poses 1.8 m above the first road, spread along it."""
+    edge = max(city.roads.edges, key=lambda e: e.length)
+    p = edge.centerline_p2
+    s = np.linspace(0.1, 0.9, n)
+    xy = p[0] + s[:, None] * (p[-1] - p[0])
+    z = city.terrain.mesh_height(xy) + 1.8
+    out = []
+    for k in range(n):
+        T = np.eye(4)
+        yaw = 0.3 * k
+        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        T[:3, 3] = (xy[k, 0], xy[k, 1], z[k])
+        out.append(T)
+    return out
+
+
+def _bare_tensor(backend: Open3DBackend, model: SensorModel, T: np.ndarray):
+    rays = np.empty((model.n_rays, 6), dtype=np.float32)
+    rays[:, :3] = T[:3, 3] - backend.offset
+    rays[:, 3:] = model.dirs_local_r3 @ T[:3, :3].T
+    return backend._o3c.Tensor.from_numpy(rays)
+
+
+def run(preset_name: str, scans: int, threads: int,
+        writer: Callable[[Scan], None] | None = None, motion: bool = False) -> dict:
+    city = generate_city(preset(preset_name), 0)
+    scene = city.scene()
+    backend = Open3DBackend(scene, threads=threads)
+    model = SensorModel("hdl32e")
+    poses = _poses(city, scans)
+    rng = np.random.default_rng(0)
+    t_bare, t_full = [], []
+    for k in range(-3, scans):  # three warm-up rounds
+        T = poses[max(k, 0)]
+        tensor = _bare_tensor(backend, model, T)
+        t = time.perf_counter()
+        backend._rs.cast_rays(tensor, nthreads=threads)
+        bare = time.perf_counter() - t
+        pose = (T, poses[min(max(k, 0) + 1, scans - 1)]) if motion else T
+        t = time.perf_counter()
+        scan = model.scan(backend, pose, 0.1 * k, rng)
+        if writer is not None:
+            writer(scan)
+        full = time.perf_counter() - t
+        if k >= 0:
+            t_bare.append(bare)
+            t_full.append(full)
+    bare_ms, full_ms = 1e3 * float(np.median(t_bare)), 1e3 * float(np.median(t_full))
+    return {"triangles": scene.n_triangles, "rays": model.n_rays, "bare_ms": bare_ms,
+            "full_ms": full_ms, "scans_per_s": 1e3 / full_ms, "ratio": full_ms / bare_ms}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="tiny")
+    ap.add_argument("--scans", type=int, default=60)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--cores", type=int, default=2, help="pin to this many CPUs (0: no pinning)")
+    args = ap.parse_args()
+    if args.cores and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: args.cores]))
+    rows = [("static pose", run(args.preset, args.scans, args.threads)),
+            ("motion (pose pair)", run(args.preset, args.scans, args.threads, motion=True))]
+    print(f"preset {args.preset}, {rows[0][1]['triangles']} triangles, "
+          f"{rows[0][1]['rays']} rays per scan, {args.threads} threads, median of {args.scans}")
+    print(f"{'pipeline':<20} {'bare cast ms':>12} {'full scan ms':>12} {'scans/s':>8} "
+          f"{'ratio':>6}")
+    for name, r in rows:
+        print(f"{name:<20} {r['bare_ms']:>12.2f} {r['full_ms']:>12.2f} {r['scans_per_s']:>8.1f} "
+              f"{r['ratio']:>6.2f}")
+    print("goal: >= 50 scans/s and ratio <= 2.0 (static pose)")
+
+
+if __name__ == "__main__":
+    main()
