@@ -1,12 +1,17 @@
-"""The ``leader`` command line: typer app with one subcommand per task.
+"""The ``leader`` command line: a typer app with one subcommand per task.
 
-Heavy imports happen inside the commands so that ``leader --help`` stays fast.
+Each command builds config dataclasses from its options, calls the library, and prints a rich
+table; heavy imports happen inside the commands so that ``leader --help`` stays fast.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 from rich.console import Console
+from rich.table import Table
 
 from leader.errors import LeaderError
 
@@ -19,6 +24,10 @@ app = typer.Typer(
 )
 console = Console(stderr=True)
 
+DatasetOpt = Annotated[str, typer.Option(help="Dataset spec name (datasets/*.toml) or path.")]
+RootOpt = Annotated[Path, typer.Option(help="Dataset root folder.", exists=True,
+                                       file_okay=False)]
+
 
 @app.command()
 def info() -> None:
@@ -26,11 +35,88 @@ def info() -> None:
     import torch
 
     from leader import __version__
+    from leader.data.specs import REGISTRY
     from leader.model.network import PRESETS
 
     console.print(f"leader {__version__}, torch {torch.__version__}, "
                   f"cuda available: {torch.cuda.is_available()}")
     console.print("model presets: " + ", ".join(sorted(PRESETS)))
+    console.print("datasets: " + ", ".join(sorted(REGISTRY)))
+
+
+@app.command("train")
+def train_command(
+    dataset: DatasetOpt,
+    root: RootOpt,
+    out: Annotated[Path, typer.Option(help="Run folder (resumes when it holds a state).")],
+    preset: Annotated[str, typer.Option(help="Model preset: full | tiny.")] = "full",
+    loss: Annotated[str, typer.Option(help="trr | mean | matching.")] = "trr",
+    epochs: int = 50,
+    batch_size: int = 25,
+    lr: float = 1e-3,
+    lr_gamma: float = 0.9,
+    seed: int = 20,
+    max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).")] = 0,
+    every: Annotated[int, typer.Option(help="Use every n-th training frame.")] = 1,
+    coordinate_scale: Annotated[float, typer.Option(help="Metres per network unit.")] = 1.0,
+    center: Annotated[str, typer.Option(help="Scene centre: public | mean.")] = "public",
+    rectifier: Annotated[str, typer.Option(help="patchwork | none.")] = "patchwork",
+    device: str = "cpu",
+) -> None:
+    """Train LEADER on the training split of a dataset (paper defaults)."""
+    from dataclasses import replace
+
+    from leader.data.learning import preprocess_config_for
+    from leader.data.specs import load_spec
+    from leader.train import TrainConfig
+    from leader.train.workflow import DataConfig, train_on_dataset
+
+    spec = load_spec(dataset)
+    config = TrainConfig(preset=preset, loss=loss, epochs=epochs, batch_size=batch_size, lr=lr,
+                         lr_gamma=lr_gamma, seed=seed, coordinate_scale=coordinate_scale,
+                         device=device, max_steps=max_steps)
+    pre = replace(preprocess_config_for(spec), rectifier=rectifier)
+    result = train_on_dataset(spec, root, out, config, DataConfig(every=every,
+                                                                   center_mode=center), pre)
+    console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
+                  f"checkpoint: {result.checkpoint}")
+
+
+@app.command("eval")
+def eval_command(
+    checkpoint: Annotated[Path, typer.Option(help="model.pt written by `leader train`.",
+                                             exists=True, dir_okay=False)],
+    dataset: DatasetOpt,
+    root: RootOpt,
+    out: Annotated[Path | None, typer.Option(help="Write errors.csv, summary, plots.")] = None,
+    split: str = "test",
+    every: int = 1,
+    limit: int = 0,
+    solver: Annotated[str, typer.Option(help="sc2pcr | ransac.")] = "sc2pcr",
+    yaw: Annotated[str, typer.Option(help="Turn scans: none | random | <degrees>.")] = "none",
+    seed: int = 0,
+) -> None:
+    """Relocalize every frame of a split and report the pose errors."""
+    from leader.data.specs import load_spec
+    from leader.eval.workflow import EvalConfig, evaluate_checkpoint
+
+    config = EvalConfig(split, every, limit, solver, yaw, seed)
+    report = evaluate_checkpoint(checkpoint, load_spec(dataset), root, out, config)
+    print_report(report.per_sequence | {"all": report.overall})
+
+
+def print_report(metrics: dict) -> None:
+    """A rich table of PoseMetrics by sequence."""
+    table = Table(title="relocalization errors")
+    for col in ("sequence", "frames", "mean m", "median m", "mean deg", "median deg",
+                "<0.5 m", "<1 m", "failures"):
+        table.add_column(col, justify="right")
+    for name, m in metrics.items():
+        table.add_row(name, str(m.frames), f"{m.mean_translation_m:.3f}",
+                      f"{m.median_translation_m:.3f}", f"{m.mean_rotation_deg:.2f}",
+                      f"{m.median_rotation_deg:.2f}", f"{100 * m.within_m['0.5']:.1f}%",
+                      f"{100 * m.within_m['1']:.1f}%", str(m.failures))
+    Console().print(table)
 
 
 def main() -> None:

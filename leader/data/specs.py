@@ -98,6 +98,7 @@ class RectificationSpec:
     ransac_iterations: int
     distance_threshold_m: float = 0.1
     ransac_n: int = 3
+    sensor_height_m: float = 1.8  # Patchwork++ prior: LiDAR height above the ground
 
 
 @dataclass(frozen=True)
@@ -305,7 +306,10 @@ def _rectification(t: _Table) -> RectificationSpec:
         ransac_iterations=t.get("ransac_iterations", int),
         distance_threshold_m=t.get("distance_threshold_m", (int, float), 0.1),
         ransac_n=t.get("ransac_n", int, 3),
+        sensor_height_m=float(t.get("sensor_height_m", (int, float), 1.8)),
     )
+    _check(0.2 <= spec.sensor_height_m <= 5.0, t.where("sensor_height_m"), "in [0.2, 5] m",
+           spec.sensor_height_m)
     _check(spec.ransac_iterations >= 1, t.where("ransac_iterations"), ">= 1",
            spec.ransac_iterations)
     _check(spec.distance_threshold_m > 0, t.where("distance_threshold_m"), "> 0",

@@ -1,0 +1,124 @@
+"""Training samples: preprocessed scans with scene-coordinate targets, cached on disk.
+
+The targets belong to the encoder-output voxels (stride 16), whose coordinates depend only on
+the input voxels, so they are computed once here instead of in every training step.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from leader.config import ProjectionConfig, to_dict
+from leader.data.sequence import Frame
+from leader.data.specs import DatasetSpec
+from leader.geometry.cylindrical import unproject
+from leader.geometry.voxelize import voxel_centres
+from leader.io import atomic_path
+from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TrainingSample:
+    """Network input of one scan and the targets of its encoder-output voxels."""
+
+    coords_m3: NDArray[np.int64]
+    features_m3: NDArray[np.float32]
+    out_coords_k3: NDArray[np.int64]
+    targets_k3: NDArray[np.float32]  # world coordinates minus the scene centre
+
+
+def scene_center(poses_n44: F64, max_range: float, mode: str = "public") -> F64:
+    """The float64 offset subtracted from all targets.
+
+    "public": (mean x, mean y, min z) of the training poses shifted by (0, 0, -2 max_range), as
+    the authors' code; "mean": the mean training position.
+    """
+    t_n3 = np.asarray(poses_n44, dtype=np.float64)[:, :3, 3]
+    if mode == "mean":
+        return t_n3.mean(axis=0)
+    if mode != "public":
+        raise ValueError(f"center mode: expected 'public' or 'mean', got {mode!r}")
+    return np.array([t_n3[:, 0].mean(), t_n3[:, 1].mean(), t_n3[:, 2].min() - 2 * max_range])
+
+
+def output_coords(coords_m3: NDArray[np.int64], stride: int) -> NDArray[np.int64]:
+    """Voxel coordinates at ``stride``, sorted as the sparse engine orders them."""
+    return np.unique(np.floor_divide(coords_m3, stride) * stride, axis=0)
+
+
+def voxel_points(coords_k3: NDArray[np.int64], stride: int, projection: ProjectionConfig) -> F64:
+    """Eq. inv_proj of voxel centres (the local points of the correspondences)."""
+    return unproject(voxel_centres(coords_k3, projection.voxel_size, stride), projection.scale)
+
+
+def prepare_sample(points_xyzi_n4: NDArray, pose_44: F64, preprocess: PreprocessConfig,
+                   center_3: F64, stride: int) -> TrainingSample:
+    """Preprocess one scan and compute the targets of its stride-``stride`` voxels."""
+    scan = preprocess_scan(points_xyzi_n4, preprocess)
+    out_k3 = output_coords(scan.coords_m3, stride)
+    local_k3 = voxel_points(out_k3, stride, preprocess.projection)
+    targets = scene_coordinate_targets(local_k3, pose_44, scan.T_plane_44, center_3)
+    return TrainingSample(scan.coords_m3, scan.features_m3, out_k3, targets.astype(np.float32))
+
+
+def _cache_dir(cache_root: Path, preprocess: PreprocessConfig, center_3: F64, stride: int
+               ) -> Path:
+    key = json.dumps({"pre": to_dict(preprocess), "center": [float(c) for c in center_3],
+                      "stride": stride}, sort_keys=True)
+    return cache_root / hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+def _load(path: Path) -> TrainingSample:
+    with np.load(path) as z:
+        return TrainingSample(z["coords"], z["features"], z["out_coords"], z["targets"])
+
+
+def _save(path: Path, s: TrainingSample) -> None:
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        np.savez(handle, coords=s.coords_m3, features=s.features_m3, out_coords=s.out_coords_k3,
+                 targets=s.targets_k3)
+
+
+def prepare_samples(frames: Sequence[Frame], spec: DatasetSpec, preprocess: PreprocessConfig,
+                    center_3: F64, stride: int, cache_root: Path | None = None,
+                    progress: bool = True) -> list[TrainingSample]:
+    """Training samples of ``frames``; with a cache folder, finished scans are reused (resume)."""
+    cache = None if cache_root is None else _cache_dir(Path(cache_root), preprocess, center_3,
+                                                       stride)
+    samples = []
+    for f in tqdm(frames, desc="preprocess", unit="scan", disable=not progress):
+        path = None if cache is None else cache / f"{f.sequence}_{f.timestamp}.npz"
+        if path is not None and path.is_file():
+            samples.append(_load(path))
+            continue
+        scan = spec.read_scan(f.path)
+        xyzi = np.column_stack([scan.points, scan.intensity])
+        sample = prepare_sample(xyzi, f.pose_44, preprocess, center_3, stride)
+        if path is not None:
+            _save(path, sample)
+        samples.append(sample)
+    return samples
+
+
+def preprocess_config_for(spec: DatasetSpec, **overrides) -> PreprocessConfig:
+    """The preprocessing a dataset calls for: intensity scale, RANSAC, sensor height."""
+    from dataclasses import replace
+
+    from leader.geometry.rectify import RectifyConfig
+
+    r = spec.rectification
+    rectify = RectifyConfig(ransac_iterations=r.ransac_iterations,
+                            ransac_distance=r.distance_threshold_m, ransac_n=r.ransac_n,
+                            sensor_height=r.sensor_height_m)
+    return replace(PreprocessConfig(rectify=rectify, intensity_scale=1.0 / spec.intensity_max),
+                   **overrides)

@@ -1,0 +1,108 @@
+"""The per-frame evaluation loop: relocalize every test scan, compare with ground truth, write
+per-frame errors, a summary and trajectory plots."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from leader.data.sequence import Frame
+from leader.data.specs import DatasetSpec
+from leader.errors import PoseError
+from leader.eval.metrics import PoseMetrics, compute_metrics
+from leader.eval.plots import plot_trajectory
+from leader.geometry.se3 import pose_error
+from leader.io import atomic_write_text
+from leader.relocalizer import Relocalizer
+
+ScanTransform = Callable[[NDArray[np.float64], Frame], NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    sequence: str
+    timestamp: int
+    translation_error_m: float
+    rotation_error_deg: float
+    pose: NDArray[np.float64]  # NaN when the solver failed
+    time_ms: float
+
+
+@dataclass
+class EvalReport:
+    frames: list[FrameResult]
+    overall: PoseMetrics
+    per_sequence: dict[str, PoseMetrics]
+
+    def as_dict(self) -> dict:
+        return {"overall": self.overall.as_dict(),
+                "per_sequence": {k: v.as_dict() for k, v in self.per_sequence.items()}}
+
+
+def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
+                   transform: ScanTransform | None = None) -> FrameResult:
+    """Relocalize one frame; a solver failure gives infinite errors instead of an exception."""
+    scan = spec.read_scan(frame.path)
+    xyzi = np.column_stack([scan.points, scan.intensity]).astype(np.float64)
+    if transform is not None:
+        xyzi = transform(xyzi, frame)
+    try:
+        pred = reloc.predict(xyzi)
+    except PoseError:
+        nan = np.full((4, 4), np.nan)
+        return FrameResult(frame.sequence, frame.timestamp, np.inf, np.inf, nan, np.nan)
+    t_err, r_err = pose_error(pred.pose, frame.pose_44)
+    return FrameResult(frame.sequence, frame.timestamp, t_err, r_err, pred.pose,
+                       pred.timings_ms["total"])
+
+
+def evaluate(reloc: Relocalizer, spec: DatasetSpec, frames: Sequence[Frame],
+             out_dir: str | Path | None = None, transform: ScanTransform | None = None,
+             progress: bool = True) -> EvalReport:
+    """Evaluate ``frames``; with ``out_dir``, write errors.csv, summary.json and plots."""
+    results = [evaluate_frame(reloc, spec, f, transform)
+               for f in tqdm(frames, desc="evaluate", unit="scan", disable=not progress)]
+    report = _report(results)
+    if out_dir is not None:
+        write_report(report, {(f.sequence, f.timestamp): f for f in frames}, Path(out_dir))
+    return report
+
+
+def _report(results: list[FrameResult]) -> EvalReport:
+    def metrics(rs):
+        return compute_metrics([r.translation_error_m for r in rs],
+                               [r.rotation_error_deg for r in rs])
+
+    sequences = sorted({r.sequence for r in results})
+    per_seq = {s: metrics([r for r in results if r.sequence == s]) for s in sequences}
+    return EvalReport(results, metrics(results), per_seq)
+
+
+def write_report(report: EvalReport, frames: dict[tuple[str, int], Frame], out: Path) -> None:
+    """errors.csv (per frame), summary.json and one trajectory plot per sequence."""
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["sequence", "timestamp", "translation_error_m", "rotation_error_deg",
+                "x", "y", "z", "time_ms"])
+    for r in report.frames:
+        w.writerow([r.sequence, r.timestamp, f"{r.translation_error_m:.6f}",
+                    f"{r.rotation_error_deg:.6f}", *(f"{v:.6f}" for v in r.pose[:3, 3]),
+                    f"{r.time_ms:.2f}"])
+    atomic_write_text(out / "errors.csv", buf.getvalue())
+    atomic_write_text(out / "summary.json", json.dumps(report.as_dict(), indent=2))
+    for seq in report.per_sequence:
+        rs = [r for r in report.frames if r.sequence == seq]
+        gt = np.array([frames[(r.sequence, r.timestamp)].pose_44[:3, 3] for r in rs])
+        pred = np.array([r.pose[:3, 3] for r in rs])
+        m = report.per_sequence[seq]
+        plot_trajectory(gt[:, :2], pred[:, :2], out / f"trajectory_{seq}.png",
+                        f"{seq}: {m.mean_translation_m:.2f} m, {m.mean_rotation_deg:.2f} deg")

@@ -1,0 +1,83 @@
+"""The training loop: it learns, it resumes exactly, it writes its config and checkpoint."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from leader.checkpoint import load_checkpoint
+from leader.data.learning import output_coords, prepare_sample, scene_center
+from leader.errors import ConfigError
+from leader.geometry.se3 import make_pose, rot_z
+from leader.preprocess import PreprocessConfig
+from leader.train import TrainConfig, train
+from tests import scenes
+
+PRE = PreprocessConfig(rectifier="none")
+
+
+@pytest.fixture(scope="module")
+def samples():
+    poses = [make_pose(rot_z(0.3 * k), [10.0 * k, 5.0, 0.0]) for k in range(3)]
+    center = scene_center(np.stack(poses), 100.0, "mean")
+    out = []
+    for k, T in enumerate(poses):
+        scan = scenes.scan(seed=k, columns=500, max_range=40.0)
+        out.append(prepare_sample(scan, T, PRE, center, 16))
+    return out, center
+
+
+def _config(**kw):
+    base = dict(preset="tiny", epochs=4, batch_size=2, lr=3e-3, coordinate_scale=10.0, seed=1)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_output_coords_match_the_network(samples):
+    s, _ = samples
+    from leader.model import LeaderNet, make_config
+
+    net = LeaderNet(make_config("tiny")).eval()
+    with torch.no_grad():
+        out = net(net.make_input([torch.from_numpy(s[0].coords_m3)],
+                                 [torch.from_numpy(s[0].features_m3)]))
+    assert np.array_equal(out.coords_m4[:, 1:].numpy(), s[0].out_coords_k3)
+    assert np.array_equal(output_coords(s[0].coords_m3, 16), s[0].out_coords_k3)
+
+
+def test_training_lowers_the_loss_and_writes_results(samples, tmp_path):
+    s, center = samples
+    result = train(_config(), s, PRE, center, tmp_path, progress=False)
+    assert result.steps == 8
+    assert np.mean(result.losses[-2:]) < np.mean(result.losses[:2])
+    saved = json.loads((tmp_path / "train_config.json").read_text())
+    assert saved["preset"] == "tiny" and saved["epochs"] == 4
+    ckpt = load_checkpoint(result.checkpoint)
+    np.testing.assert_array_equal(ckpt.scene_center, center)
+    assert ckpt.extra["steps"] == 8
+
+
+def test_resume_gives_the_same_weights_as_one_run(samples, tmp_path):
+    s, center = samples
+    straight = train(_config(max_steps=5), s, PRE, center, tmp_path / "a", progress=False)
+    # Interrupted after 3 steps (mid-epoch, the state is saved every step), then resumed.
+    train(_config(max_steps=3, checkpoint_every=1), s, PRE, center, tmp_path / "b",
+          progress=False)
+    resumed = train(_config(max_steps=5), s, PRE, center, tmp_path / "b", progress=False)
+    assert resumed.steps == 5
+    for (k, a), b in zip(straight.model.state_dict().items(),
+                         resumed.model.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    assert resumed.losses == straight.losses
+
+
+def test_bad_config_raises():
+    with pytest.raises(ConfigError):
+        TrainConfig(loss="nope")
+    with pytest.raises(ConfigError):
+        TrainConfig(batch_size=0)
+    assert math.isclose(TrainConfig().lr, 1e-3)
