@@ -72,17 +72,19 @@ def build_kernel_map(
     """
     n_query, volume = query_delta_nk.shape
     n_source = source_sorted_keys.shape[0]
-    wanted_nk = query_keys_n[:, None] + query_delta_nk
-    pos_nk = torch.searchsorted(source_sorted_keys, wanted_nk.reshape(-1)).reshape(n_query, volume)
-    pos_nk = pos_nk.clamp_(max=max(n_source - 1, 0))
-    hit_nk = source_sorted_keys[pos_nk] == wanted_nk if n_source else torch.zeros_like(
-        wanted_nk, dtype=torch.bool)
-    # Column-major walk: all pairs of offset 0, then offset 1, ... (CSR by offset).
-    hit_kn = hit_nk.t()
-    k_idx, q_idx = torch.nonzero(hit_kn, as_tuple=True)
-    in_index = pos_nk.t()[k_idx, q_idx]
+    # Offset-major layout: each offset's queries are (nearly) sorted, so the binary searches
+    # walk the source keys in order (cache friendly) and the pairs come out grouped by offset.
+    wanted_kn = query_keys_n[None, :] + query_delta_nk.t()
+    pos_kn = torch.searchsorted(source_sorted_keys, wanted_kn.reshape(-1)).view(volume, n_query)
+    pos_kn = pos_kn.clamp_(max=max(n_source - 1, 0))
+    if n_source:
+        hit_kn = source_sorted_keys.index_select(0, pos_kn.reshape(-1)).view_as(pos_kn) == wanted_kn
+    else:
+        hit_kn = torch.zeros_like(wanted_kn, dtype=torch.bool)
+    flat = torch.nonzero(hit_kn.reshape(-1)).squeeze(1)
+    k_idx = torch.div(flat, n_query, rounding_mode="floor")
+    in_index = pos_kn.reshape(-1).index_select(0, flat)
     counts = torch.bincount(k_idx, minlength=volume).tolist()
     ptr = [0, *itertools.accumulate(counts)]
     identity = [False] * volume
-    return KernelMap(in_index.contiguous(), q_idx.contiguous(), ptr, identity, n_source,
-                     n_query)
+    return KernelMap(in_index, flat - k_idx * n_query, ptr, identity, n_source, n_query)

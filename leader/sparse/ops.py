@@ -28,7 +28,7 @@ class _KernelMapConv(torch.autograd.Function):
             if kmap.identity[k]:
                 out_md += feats_nc @ weight_kcd[k]
             elif i.numel():
-                out_md.index_add_(0, o, feats_nc[i] @ weight_kcd[k])
+                out_md.index_add_(0, o, feats_nc.index_select(0, i) @ weight_kcd[k])
         ctx.save_for_backward(feats_nc, weight_kcd)
         ctx.kmap = kmap
         return out_md
@@ -44,8 +44,8 @@ class _KernelMapConv(torch.autograd.Function):
             i, o = kmap.pairs(k)
             if not i.numel():
                 continue
-            g_kd = grad_md if kmap.identity[k] else grad_md[o]
-            x_kc = feats_nc if kmap.identity[k] else feats_nc[i]
+            g_kd = grad_md if kmap.identity[k] else grad_md.index_select(0, o)
+            x_kc = feats_nc if kmap.identity[k] else feats_nc.index_select(0, i)
             if grad_weight is not None:
                 grad_weight[k] = x_kc.t() @ g_kd
             if grad_feats is not None:
@@ -68,8 +68,8 @@ class _KernelMapMaxPool(torch.autograd.Function):
             i, o = kmap.pairs(k)
             if not i.numel():
                 continue
-            cand = feats_nc[i]
-            cur = out_mc[o]
+            cand = feats_nc.index_select(0, i)
+            cur = out_mc.index_select(0, o)
             better = cand > cur  # strict: the first offset wins ties, independent of row order
             out_mc[o] = torch.where(better, cand, cur)
             arg_mc[o] = torch.where(better, i[:, None].expand(-1, channels), arg_mc[o])

@@ -8,6 +8,7 @@ stride inside a space.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import torch
@@ -96,11 +97,6 @@ class CoordinateSpace:
         keys_n = torch.unique(self._codec.encode(c_n4), sorted=True)
         return _Level(self._codec.decode(keys_n), keys_n)
 
-    def add_level(self, stride: int, coords_n4: torch.Tensor) -> None:
-        """Register generated coordinates (transposed convolution into a new stride)."""
-        keys_n = torch.unique(self._codec.encode(coords_n4), sorted=True)
-        self._levels[stride] = _Level(self._codec.decode(keys_n), keys_n)
-
     def has(self, stride: int) -> bool:
         return stride in self._levels
 
@@ -109,51 +105,90 @@ class CoordinateSpace:
         """Map of a convolution: output at c feeds from input at c + o * dilation * s_in."""
         key = ("conv", s_in, s_out, kernel, dilation, cyclic)
         if key not in self._maps:
-            step = dilation * s_in
-            self._maps[key] = self._lookup(s_out, s_in, kernel_offsets(kernel, self.device) * step,
-                                           cyclic)
+            self._maps[key] = self._build_conv_map(s_in, s_out, kernel, dilation, cyclic)
         return self._maps[key]
 
     def transpose_map(self, s_in: int, s_out: int, kernel: int, dilation: int, cyclic: bool
                       ) -> KernelMap:
-        """Map of a transposed conv: input at c adds to output c + o * dilation * s_out."""
+        """Map of a transposed conv: input at c adds to output c + o * dilation * s_out.
+
+        That is the map of the convolution from the output level to the input level, with
+        inputs and outputs swapped.
+        """
         key = ("transpose", s_in, s_out, kernel, dilation, cyclic)
         if key not in self._maps:
-            step = dilation * s_out
-            self._maps[key] = self._lookup(s_out, s_in, -kernel_offsets(kernel, self.device) * step,
-                                           cyclic)
+            self._maps[key] = self.conv_map(s_out, s_in, kernel, dilation, cyclic).transposed()
         return self._maps[key]
 
-    def generate_children(self, s_in: int, s_out: int, kernel: int, dilation: int,
-                          cyclic: bool) -> None:
-        """Create the output level of a transposed convolution when it does not exist yet."""
-        offsets_k3 = kernel_offsets(kernel, self.device) * dilation * s_out
-        parents_n4 = self.coords(s_in)
-        kids = parents_n4[:, None, :].repeat(1, offsets_k3.shape[0], 1)
-        kids[:, :, 1:] += offsets_k3[None]
-        kids = kids.reshape(-1, 4)
-        if cyclic and self.period is not None:
-            kids[:, AZIMUTH] = torch.remainder(kids[:, AZIMUTH], self.period)
-        self.add_level(s_out, kids)
+    def _build_conv_map(self, s_in: int, s_out: int, kernel: int, dilation: int,
+                        cyclic: bool) -> KernelMap:
+        if dilation == 1 and kernel > 1 and s_out == kernel * s_in:
+            return self._partition_map(s_in, s_out, kernel)
+        offsets_k3 = kernel_offsets(kernel, self.device) * (dilation * s_in)
+        if s_out == s_in and kernel % 2 == 1:
+            return self._symmetric_map(s_in, offsets_k3, cyclic)
+        return _mark_identity(self._lookup(s_out, s_in, offsets_k3, cyclic))
+
+    def _partition_map(self, s_in: int, s_out: int, kernel: int) -> KernelMap:
+        """Kernel == stride: every input voxel has exactly one parent, found without search.
+
+        The window of a parent never crosses the azimuth seam (the period is a multiple of the
+        output stride), so cyclic and non-cyclic maps coincide.
+        """
+        fine_n4 = self.coords(s_in)
+        parent_n4 = fine_n4.clone()
+        parent_n4[:, 1:] = torch.div(fine_n4[:, 1:], s_out, rounding_mode="floor") * s_out
+        out_n = torch.searchsorted(self._level(s_out).keys_n, self._codec.encode(parent_n4))
+        rel_n3 = torch.div(fine_n4[:, 1:] - parent_n4[:, 1:], s_in, rounding_mode="floor")
+        k_n = (rel_n3[:, 0] * kernel + rel_n3[:, 1]) * kernel + rel_n3[:, 2]
+        order = torch.argsort(k_n, stable=True)
+        counts = torch.bincount(k_n, minlength=kernel**3).tolist()
+        return KernelMap(order, out_n.index_select(0, order), _ptr(counts),
+                         [False] * kernel**3, fine_n4.shape[0], self.num(s_out))
+
+    def _symmetric_map(self, stride: int, offsets_k3: torch.Tensor, cyclic: bool) -> KernelMap:
+        """Submanifold map from half the offsets: offset -o is offset o with pairs swapped."""
+        volume = offsets_k3.shape[0]
+        centre = volume // 2
+        half = self._lookup(stride, stride, offsets_k3[centre + 1:], cyclic)
+        n = self.num(stride)
+        ins, outs, counts = [], [], []
+        for k in range(volume):
+            if k == centre:
+                i = o = torch.arange(n, device=self.device)
+            elif k > centre:
+                i, o = half.pairs(k - centre - 1)
+            else:
+                o, i = half.pairs(volume - 1 - k - centre - 1)
+            ins.append(i)
+            outs.append(o)
+            counts.append(i.numel())
+        identity = [k == centre for k in range(volume)]
+        return KernelMap(torch.cat(ins), torch.cat(outs), _ptr(counts), identity, n, n)
+
+    def _level(self, stride: int) -> _Level:
+        self.coords(stride)
+        return self._levels[stride]
 
     def _lookup(self, s_query: int, s_source: int, offsets_k3: torch.Tensor, cyclic: bool
                 ) -> KernelMap:
-        if int(offsets_k3.abs().max()) > self._codec.margin:
+        """Hash lookup of every query voxel moved by every offset (modular along azimuth)."""
+        if offsets_k3.numel() and int(offsets_k3.abs().max()) > self._codec.margin:
             raise SparseError(f"kernel offsets exceed the coordinate margin {self._codec.margin}")
         query_n4 = self.coords(s_query)
-        self.coords(s_source)  # make sure the source level exists
-        source = self._levels[s_source]
+        source = self._level(s_source)
         mult_4 = self._codec.mult_4
         delta_nk = (offsets_k3[:, 1:] * mult_4[2:]).sum(dim=1)[None, :].expand(
             query_n4.shape[0], -1)
         a_n1 = query_n4[:, AZIMUTH : AZIMUTH + 1]
+        moved_nk = a_n1 + offsets_k3[None, :, 0]
         if cyclic and self.period is not None:
-            moved_nk = torch.remainder(a_n1 + offsets_k3[None, :, 0], self.period)
-        else:
-            moved_nk = a_n1 + offsets_k3[None, :, 0]
+            moved_nk = torch.remainder(moved_nk, self.period)
         delta_nk = delta_nk + (moved_nk - a_n1) * mult_4[AZIMUTH]
-        kmap = build_kernel_map(self._codec.encode(query_n4), delta_nk, source.keys_n)
-        return _mark_identity(kmap)
+        return build_kernel_map(self._codec.encode(query_n4), delta_nk, source.keys_n)
+
+def _ptr(counts: list[int]) -> list[int]:
+    return [0, *itertools.accumulate(counts)]
 
 
 def _mark_identity(kmap: KernelMap) -> KernelMap:
