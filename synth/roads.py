@@ -7,6 +7,7 @@ and some diagonal curved roads across a block (five-way junctions).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -194,7 +195,9 @@ def _grid_edges(p: RoadParams) -> list[tuple[int, int, float]]:
     return out
 
 
-def _keeps_connected(n_nodes: int, edges: list[tuple[int, int, float]], drop: int) -> bool:
+def component_count(n_nodes: int, pairs: Iterable[tuple[int, int]],
+                    nodes: Iterable[int] | None = None) -> int:
+    """Connected components (union-find) among ``nodes`` (all by default) joined by ``pairs``."""
     parent = list(range(n_nodes))
 
     def find(x: int) -> int:
@@ -203,10 +206,14 @@ def _keeps_connected(n_nodes: int, edges: list[tuple[int, int, float]], drop: in
             x = parent[x]
         return x
 
-    for k, (a, b, _) in enumerate(edges):
-        if k != drop:
-            parent[find(a)] = find(b)
-    return len({find(x) for x in range(n_nodes)}) == 1
+    for a, b in pairs:
+        parent[find(a)] = find(b)
+    return len({find(x) for x in (range(n_nodes) if nodes is None else nodes)})
+
+
+def _keeps_connected(n_nodes: int, edges: list[tuple[int, int, float]], drop: int) -> bool:
+    pairs = ((a, b) for k, (a, b, _) in enumerate(edges) if k != drop)
+    return component_count(n_nodes, pairs) == 1
 
 
 def generate_roads(params: RoadParams, rng: np.random.Generator) -> RoadNetwork:

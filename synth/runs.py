@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from leader.errors import ConfigError, GeometryError
 from synth.platform import PlatformParams, platform_preset
+from synth.roads import component_count
 from synth.routes import (
     LaneSpec,
     Network,
@@ -129,17 +130,8 @@ def season_from_name(name: str, fallback: int) -> int:
 # ----------------------------------------------------------------------------- detours
 def _connected(n_nodes: int, net: Network, edges: set[int], nodes: set[int]) -> bool:
     """Whether ``nodes`` are connected using ``edges`` only."""
-    parent = list(range(n_nodes))
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for e in edges:
-        parent[find(net.edges[e].a)] = find(net.edges[e].b)
-    return len({find(n) for n in nodes}) <= 1
+    pairs = ((net.edges[e].a, net.edges[e].b) for e in edges)
+    return component_count(n_nodes, pairs, nodes) <= 1
 
 
 def edge_samples(net: Network, edges: Sequence[int], spacing_m: float = 1.0) -> tuple[F64, F64]:
