@@ -102,3 +102,15 @@ def test_bad_checkpoint_raises(tmp_path):
         load_checkpoint(bad)
     with pytest.raises(CheckpointError, match="no such"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_yaw_study_exact_on_grid_and_measured_off_grid(fitted):
+    from leader.eval.yaw import yaw_study
+
+    reloc, scan, _ = fitted
+    on_grid, quarter_turn, off_grid = yaw_study(reloc, scan, [5.625, 90.0, 1.0], T_GT)
+    for row in (on_grid, quarter_turn):
+        assert row.pose_translation_change_m < 1e-6 and row.pose_rotation_change_deg < 1e-4
+        assert abs(row.residual_median_m - row.base_residual_median_m) < 1e-5
+    # Off the 16-bin grid the voxels are re-gridded: the change is measured, finite, non-zero.
+    assert np.isfinite(off_grid.residual_median_m) and off_grid.pose_translation_change_m > 0
