@@ -2,8 +2,12 @@
 
 Per scan the pipeline builds the world rays of one HDL-32E revolution (32 x 2170 = 69,440
 rays), casts them (Open3D), refines ranges in float64, draws range noise, ray drop and
-intensities, and assembles the Scan; an optional ``writer(scan)`` hook (the dataset writer,
-added by ``synth/generate.py``) runs inside the timed loop. The bare cast is
+intensities, and assembles the Scan; an optional ``writer(scan)`` hook runs inside the timed
+loop: the rows "+ NCLT write" write every scan as ``velodyne_sync/<utime>.bin`` through
+``leader.data.formats.nclt`` (5 mm records, atomic write with fsync) like the dataset
+generator. The row "generator frame" is the generator's own per-frame path
+(``synth.generate``): sensor poses from a trajectory at the sensor's pose knots (motion
+distortion), the scan, the storable-range filter and the NCLT write. The bare cast is
 ``RaycastingScene.cast_rays`` on a prepared float32 ray tensor for the same pose, timed
 interleaved with the pipeline in the same run so that machine load affects both alike.
 
@@ -17,14 +21,20 @@ from __future__ import annotations
 
 import argparse
 import os
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
+from leader.data.formats import nclt
 from synth.city import generate_city, preset
+from synth.generate import KnotPoses, _knot_times, keep_storable
+from synth.presets import dataset_preset
 from synth.raycast import Open3DBackend
 from synth.sensor import Scan, SensorModel
+from synth.trajectory import Trajectory
 
 
 def _poses(city, n: int) -> list[np.ndarray]:
@@ -51,13 +61,35 @@ def _bare_tensor(backend: Open3DBackend, model: SensorModel, T: np.ndarray):
     return backend._o3c.Tensor.from_numpy(rays)
 
 
+class NcltWriter:
+    """Writes every scan as an NCLT velodyne_sync file into a temporary directory."""
+
+    def __init__(self) -> None:
+        self._dir = tempfile.TemporaryDirectory(prefix="bench_synth_")
+        self.count = 0
+
+    def __call__(self, scan: Scan) -> None:
+        self.count += 1
+        nclt.write_velodyne_sync(Path(self._dir.name) / f"{self.count}.bin", scan.points_n3,
+                                 scan.intensity_n, scan.laser_id_n)
+
+    def close(self) -> None:
+        self._dir.cleanup()
+
+
 def run(preset_name: str, scans: int, threads: int,
-        writer: Callable[[Scan], None] | None = None, motion: bool = False) -> dict:
+        writer: Callable[[Scan], None] | None = None, motion: bool = False,
+        generator: bool = False) -> dict:
     city = generate_city(preset(preset_name), 0)
     scene = city.scene()
     backend = Open3DBackend(scene, threads=threads)
-    model = SensorModel("hdl32e")
+    if generator:  # the generator's sensor: exact elevations, pose knots on 10 ms samples
+        nclt_tiny = dataset_preset("nclt-tiny")
+        model = SensorModel(nclt_tiny.beam(), nclt_tiny.sensor)
+    else:
+        model = SensorModel("hdl32e")
     poses = _poses(city, scans)
+    traj = Trajectory(100_000 * np.arange(scans, dtype=np.int64), np.stack(poses)).resample(100)
     rng = np.random.default_rng(0)
     t_bare, t_full = [], []
     for k in range(-3, scans):  # three warm-up rounds
@@ -68,7 +100,11 @@ def run(preset_name: str, scans: int, threads: int,
         bare = time.perf_counter() - t
         pose = (T, poses[min(max(k, 0) + 1, scans - 1)]) if motion else T
         t = time.perf_counter()
-        scan = model.scan(backend, pose, 0.1 * k, rng)
+        if generator:  # the poses of synth.generate: knots along a trajectory
+            pose = KnotPoses(traj, np.eye(4), 100_000 * max(k, 0), _knot_times(model))
+        scan = model.scan(backend, pose, 0.0 if generator else 0.1 * k, rng)
+        if generator:
+            scan = keep_storable(scan, model)
         if writer is not None:
             writer(scan)
         full = time.perf_counter() - t
@@ -89,16 +125,22 @@ def main() -> None:
     args = ap.parse_args()
     if args.cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: args.cores]))
-    rows = [("static pose", run(args.preset, args.scans, args.threads)),
-            ("motion (pose pair)", run(args.preset, args.scans, args.threads, motion=True))]
+    writer = NcltWriter()
+    a = (args.preset, args.scans, args.threads)
+    rows = [("static pose", run(*a)),
+            ("motion (pose pair)", run(*a, motion=True)),
+            ("static + NCLT write", run(*a, writer=writer)),
+            ("motion + NCLT write", run(*a, writer=writer, motion=True)),
+            ("generator frame", run(*a, writer=writer, generator=True))]
+    writer.close()
     print(f"preset {args.preset}, {rows[0][1]['triangles']} triangles, "
           f"{rows[0][1]['rays']} rays per scan, {args.threads} threads, median of {args.scans}")
-    print(f"{'pipeline':<20} {'bare cast ms':>12} {'full scan ms':>12} {'scans/s':>8} "
+    print(f"{'pipeline':<22} {'bare cast ms':>12} {'full scan ms':>12} {'scans/s':>8} "
           f"{'ratio':>6}")
     for name, r in rows:
-        print(f"{name:<20} {r['bare_ms']:>12.2f} {r['full_ms']:>12.2f} {r['scans_per_s']:>8.1f} "
+        print(f"{name:<22} {r['bare_ms']:>12.2f} {r['full_ms']:>12.2f} {r['scans_per_s']:>8.1f} "
               f"{r['ratio']:>6.2f}")
-    print("goal: >= 50 scans/s and ratio <= 2.0 (static pose)")
+    print("goal: >= 50 scans/s and ratio <= 2.0 (static pose + NCLT write, generator frame)")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from leader.errors import LeaderError
+from synth.cli import synth_command, synth_presets_command
 
 app = typer.Typer(
     name="leader",
@@ -23,6 +24,8 @@ app = typer.Typer(
     rich_markup_mode="rich",
 )
 console = Console(stderr=True)
+app.command("synth")(synth_command)
+app.command("synth-presets")(synth_presets_command)
 
 DatasetOpt = Annotated[str, typer.Option(help="Dataset spec name (datasets/*.toml) or path.")]
 RootOpt = Annotated[Path, typer.Option(help="Dataset root folder.", exists=True,
@@ -103,6 +106,27 @@ def eval_command(
     config = EvalConfig(split, every, limit, solver, yaw, seed)
     report = evaluate_checkpoint(checkpoint, load_spec(dataset), root, out, config)
     print_report(report.per_sequence | {"all": report.overall})
+
+
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="Output folder (every step resumes).")] = Path(
+        "runs/demo"),
+    preset: Annotated[str, typer.Option(help="Synthetic dataset preset.")] = "nclt-tiny",
+    seed: int = 0,
+    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.")] = 12,
+) -> None:
+    """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
+    from dataclasses import replace
+
+    from leader.demo import DemoConfig, run_demo
+
+    base = DemoConfig()
+    cfg = replace(base, dataset_preset=preset, seed=seed,
+                  train=replace(base.train, epochs=epochs))
+    summary = run_demo(out, cfg)
+    console.print(f"report: {out / 'report.md'} ({summary['seconds']['total']:.0f} s)")
+    Console().print((out / "report.md").read_text())
 
 
 def print_report(metrics: dict) -> None:

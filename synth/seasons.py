@@ -102,7 +102,7 @@ def _cars(city: City, cars: list[CityObject], season: int, p: SeasonParams,
 def _new_cars(city: City, present: list[CityObject], n: int, season: int,
               rng: np.random.Generator) -> list[CityObject]:
     """Up to ``n`` cars parked in free curb slots of random roads."""
-    taken = [np.asarray(o.attrs["xy"]) for o in present]
+    taken_t2 = np.array([o.attrs["xy"] for o in present], dtype=np.float64).reshape(-1, 2)
     out: list[CityObject] = []
     edges = city.roads.edges
     for k in range(20 * n):
@@ -115,12 +115,12 @@ def _new_cars(city: City, present: list[CityObject], n: int, season: int,
         xy = pts[0] + side * (edge.width / 2 - 1.15) * normal
         if city.roads.clearance(xy[None], exclude_edge=e)[0] <= 4.0:
             continue
-        if taken and min(np.linalg.norm(xy - t) for t in taken) < 6.0:
-            continue
+        if len(taken_t2) and np.min(np.sum((taken_t2 - xy) ** 2, axis=1)) < 36.0:
+            continue  # 6 m from every parked car (vectorised: thousands in the paper city)
         yaw = float(np.arctan2(tan[0, 1], tan[0, 0])) + (np.pi if side > 0 else 0.0)
         attrs = {**ob.random_car_attrs(xy, yaw, rng), "edge": e, "side": float(side)}
         out.append(ob.car(f"car_new_s{season}_{k}", attrs, city.terrain))
-        taken.append(xy)
+        taken_t2 = np.vstack([taken_t2, xy])
     return out
 
 

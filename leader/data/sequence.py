@@ -9,6 +9,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from leader.data.formats.splits import read_split
 from leader.data.specs import DatasetSpec
 from leader.errors import FormatError
 
@@ -44,9 +45,18 @@ def sequence_frames(spec: DatasetSpec, root: str | Path, sequence: str,
     return frames
 
 
+def split_sequences(spec: DatasetSpec, root: str | Path,
+                    which: Literal["train", "test"]) -> tuple[str, ...]:
+    """Sequences of a split: those of the split file in the dataset root when it exists (a
+    generated dataset may hold fewer sequences than its spec lists), else the spec's."""
+    path = spec.split_path(root, which)
+    return tuple(read_split(path)) if path.is_file() else spec.split(which)
+
+
 def split_frames(spec: DatasetSpec, root: str | Path, which: Literal["train", "test"],
                  every: int = 1, limit: int | None = None) -> list[Frame]:
-    """Frames of every sequence of a split, keeping every ``every``-th, at most ``limit``."""
-    frames = [f for seq in spec.split(which)
+    """Frames of every sequence of a split (see :func:`split_sequences`), keeping every
+    ``every``-th, at most ``limit``."""
+    frames = [f for seq in split_sequences(spec, root, which)
               for f in sequence_frames(spec, root, seq)[::max(every, 1)]]
     return frames[:limit] if limit else frames

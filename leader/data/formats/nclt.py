@@ -100,13 +100,17 @@ def encode_records(
         raise format_error(path, "points", "(N, 3) metres", f"shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise format_error(path, "points", "finite values", "NaN or infinity")
-    raw = np.rint((pts - OFFSET_M) / SCALE_M)
+    # in place: the same operations as np.rint((pts - OFFSET_M) / SCALE_M), without the fresh
+    # temporaries whose page faults cost ~10x the arithmetic on a large scan
+    raw = pts - OFFSET_M
+    raw /= SCALE_M
+    np.rint(raw, out=raw)
     if not clip and (raw.min(initial=0) < 0 or raw.max(initial=0) > 65535):
         bad = pts[np.any((raw < 0) | (raw > 65535), axis=1)][0]
         raise format_error(path, "points", f"coordinates in [{MIN_COORD_M}, {MAX_COORD_M}] m "
                            "(pass clip=True to clip)", f"point {bad.tolist()}")
     records = np.empty(len(pts), dtype=RECORD_DTYPE)
-    raw = np.clip(raw, 0, 65535).astype(np.uint16)
+    raw = np.clip(raw, 0, 65535, out=raw).astype(np.uint16)
     records["x"], records["y"], records["z"] = raw[:, 0], raw[:, 1], raw[:, 2]
     records["intensity"] = as_uint8(intensity, (len(pts),), path, "intensity")
     records["laser_id"] = as_uint8(laser_id, (len(pts),), path, "laser_id")

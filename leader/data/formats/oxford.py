@@ -80,7 +80,9 @@ def write_velodyne_bin(path: PathLike, points: ArrayLike, reflectance: ArrayLike
                            f"shapes {pts.shape} and {refl.shape}")
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(refl))):
         raise format_error(path, "points/reflectance", "finite values", "NaN or infinity")
-    planar_4n = np.vstack([pts.T, refl[None]]).astype("<f4")
+    planar_4n = np.empty((4, len(pts)), dtype="<f4")  # one conversion, no stacked copy
+    planar_4n[:3] = pts.T
+    planar_4n[3] = refl
     atomic_write_bytes(path, planar_4n.tobytes())
 
 
