@@ -195,9 +195,8 @@ def _grid_edges(p: RoadParams) -> list[tuple[int, int, float]]:
     return out
 
 
-def component_count(n_nodes: int, pairs: Iterable[tuple[int, int]],
-                    nodes: Iterable[int] | None = None) -> int:
-    """Connected components (union-find) among ``nodes`` (all by default) joined by ``pairs``."""
+def component_roots(n_nodes: int, pairs: Iterable[tuple[int, int]]) -> list[int]:
+    """Union-find: the representative node of every node's connected component."""
     parent = list(range(n_nodes))
 
     def find(x: int) -> int:
@@ -208,7 +207,14 @@ def component_count(n_nodes: int, pairs: Iterable[tuple[int, int]],
 
     for a, b in pairs:
         parent[find(a)] = find(b)
-    return len({find(x) for x in (range(n_nodes) if nodes is None else nodes)})
+    return [find(x) for x in range(n_nodes)]
+
+
+def component_count(n_nodes: int, pairs: Iterable[tuple[int, int]],
+                    nodes: Iterable[int] | None = None) -> int:
+    """Connected components among ``nodes`` (all by default) joined by ``pairs``."""
+    roots = component_roots(n_nodes, pairs)
+    return len({roots[x] for x in (range(n_nodes) if nodes is None else nodes)})
 
 
 def _keeps_connected(n_nodes: int, edges: list[tuple[int, int, float]], drop: int) -> bool:

@@ -28,7 +28,7 @@ from synth.mounts import VEHICLE_IN_BODY_XYZ, compose, translation
 from synth.npz import read_npz, write_npz
 from synth.platform import follow_trajectory, platform_preset, simulate
 from synth.presets import DatasetPreset
-from synth.roads import RoadNetwork
+from synth.roads import RoadNetwork, component_roots
 from synth.runs import RunPlanParams, plan_runs, start_time_from_name
 from synth.trajectory import Trajectory, drape_on_terrain, from_ground_truth
 
@@ -129,17 +129,8 @@ def road_district(roads: RoadNetwork, size_m: tuple[float, float] | None) -> Roa
 
 
 def _largest_component(edges: list, n_nodes: int) -> list:
-    parent = list(range(n_nodes))
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for e in edges:
-        parent[find(e.a)] = find(e.b)
-    roots = [find(e.a) for e in edges]
+    node_roots = component_roots(n_nodes, ((e.a, e.b) for e in edges))
+    roots = [node_roots[e.a] for e in edges]
     best = max(set(roots), key=lambda r: (roots.count(r), -r))
     return [e for e, r in zip(edges, roots, strict=True) if r == best]
 
