@@ -116,12 +116,60 @@ def run(preset_name: str, scans: int, threads: int,
             "full_ms": full_ms, "scans_per_s": 1e3 / full_ms, "ratio": full_ms / bare_ms}
 
 
+def _worker(barrier, queue, preset_name: str, scans: int, bare: bool) -> None:
+    """One process of :func:`throughput`: single-threaded cast, the generator frame + write."""
+    city = generate_city(preset(preset_name), 0)
+    backend = Open3DBackend(city.scene(), threads=1)
+    nclt_tiny = dataset_preset("nclt-tiny")
+    model = SensorModel(nclt_tiny.beam(), nclt_tiny.sensor)
+    poses = _poses(city, scans)
+    traj = Trajectory(100_000 * np.arange(scans, dtype=np.int64), np.stack(poses)).resample(100)
+    tensors = [_bare_tensor(backend, model, T) for T in poses] if bare else None
+    writer = None if bare else NcltWriter()
+    rng = np.random.default_rng(0)
+
+    def frame(k: int) -> None:
+        if bare:
+            backend._rs.cast_rays(tensors[k], nthreads=1)
+            return
+        pose = KnotPoses(traj, np.eye(4), 100_000 * k, _knot_times(model))
+        writer(keep_storable(model.scan(backend, pose, 0.0, rng), model))
+
+    for k in range(3):  # warm-up
+        frame(k)
+    barrier.wait()
+    t = time.perf_counter()
+    for k in range(scans):
+        frame(k)
+    queue.put(time.perf_counter() - t)
+    if writer is not None:
+        writer.close()
+
+
+def throughput(preset_name: str, scans: int, processes: int, bare: bool) -> float:
+    """Scans per second of ``processes`` concurrent single-threaded workers (the generator's
+    ``--workers`` mode): all scans over the slowest worker's time."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(processes), ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(barrier, queue, preset_name, scans, bare))
+             for _ in range(processes)]
+    for p in procs:
+        p.start()
+    times = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return processes * scans / max(times)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="tiny")
     ap.add_argument("--scans", type=int, default=60)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--cores", type=int, default=2, help="pin to this many CPUs (0: no pinning)")
+    ap.add_argument("--processes", type=int, default=2, help="worker processes (throughput)")
     args = ap.parse_args()
     if args.cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, set(sorted(os.sched_getaffinity(0))[: args.cores]))
@@ -140,7 +188,12 @@ def main() -> None:
     for name, r in rows:
         print(f"{name:<22} {r['bare_ms']:>12.2f} {r['full_ms']:>12.2f} {r['scans_per_s']:>8.1f} "
               f"{r['ratio']:>6.2f}")
-    print("goal: >= 50 scans/s and ratio <= 2.0 (static pose + NCLT write, generator frame)")
+    n = args.processes
+    full = throughput(args.preset, args.scans, n, bare=False)
+    bare = throughput(args.preset, args.scans, n, bare=True)
+    print(f"{n} single-threaded worker processes (generator --workers {n}): generator frame "
+          f"{full:.1f} scans/s, bare cast {bare:.1f} scans/s, ratio {bare / full:.2f}")
+    print("goal: >= 50 scans/s and ratio <= 2.0 on 2 cores")
 
 
 if __name__ == "__main__":

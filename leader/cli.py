@@ -114,7 +114,7 @@ def demo(
         "runs/demo"),
     preset: Annotated[str, typer.Option(help="Synthetic dataset preset.")] = "nclt-tiny",
     seed: int = 0,
-    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.")] = 12,
+    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.")] = 30,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace

@@ -29,8 +29,10 @@ YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
 class DemoConfig:
     dataset_preset: str = "nclt-tiny"
     seed: int = 0
+    # Measured on nclt-tiny (BENCHMARKS.md): lr 1e-3 with a slow decay beats 3e-3 and 1e-2;
+    # TRR beats the mean Euclidean loss; the loss still falls after 30 epochs.
     train: TrainConfig = field(default_factory=lambda: TrainConfig(
-        preset="tiny", epochs=12, batch_size=4, lr=3e-3, lr_gamma=0.85, seed=20,
+        preset="tiny", epochs=30, batch_size=4, lr=1e-3, lr_gamma=0.97, seed=20,
         coordinate_scale=20.0))
     center_mode: str = "mean"
     every_test: int = 1

@@ -117,7 +117,8 @@ def train(config: TrainConfig, samples: list[TrainingSample], preprocess: Prepro
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "train_config.json", json.dumps(to_dict(config), indent=2))
     torch.manual_seed(config.seed)
-    model = LeaderNet(make_config(config.preset, coordinate_scale=config.coordinate_scale))
+    model = LeaderNet(make_config(config.preset, coordinate_scale=config.coordinate_scale,
+                                  projection=preprocess.projection))
     model.to(config.device).train()
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=config.lr_gamma)
