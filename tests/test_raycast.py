@@ -129,7 +129,7 @@ def _box_scene(offset: np.ndarray) -> Scene:
 
 
 def _slab_range(o: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         t1, t2 = (lo - o) / u, (hi - o) / u
     tmin = np.nanmax(np.minimum(t1, t2))
     tmax = np.nanmin(np.maximum(t1, t2))

@@ -177,7 +177,7 @@ def test_cli_end_to_end_with_previews(tmp_path: Path) -> None:
     assert "3 sequences, 3 frames" in result.output
     for name in ("city.png", "scan_2030-01-15.png"):
         with Image.open(out / "preview" / name) as image:
-            assert image.size[0] >= 800 and len(set(image.convert("L").getdata())) > 20
+            assert image.size[0] >= 800 and sum(c > 0 for c in image.convert("L").histogram()) > 20
     assert len(list((out / "native").rglob("*.npz"))) == 3 + 3  # frames + poses files
     assert json.loads((out / gen.CONFIG_FILE).read_text())["overrides"]["formats"] == [
         "nclt", "native"]
