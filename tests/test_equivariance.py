@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from leader.model import LeaderNet, make_config
 from tests import scenes
+from tests.devices import DEVICES
 
 
 def _match_rows(coords_a: torch.Tensor, coords_b: torch.Tensor, shift: int, period: int):
@@ -30,17 +31,18 @@ def _outputs(net, coords, feats, shift):
 def _check_shift(net, coords, feats, shift):
     base, moved = _outputs(net, coords, feats, 0), _outputs(net, coords, feats, shift)
     assert base.coords_m4.shape == moved.coords_m4.shape
-    idx = _match_rows(base.coords_m4, moved.coords_m4, shift, net.config.projection.azimuth_bins)
+    idx = _match_rows(base.coords_m4.cpu(), moved.coords_m4.cpu(), shift,
+                      net.config.projection.azimuth_bins).to(base.xyz_m3.device)
     feat_diff = (moved.features_mc[idx] - base.features_mc).abs().max().item()
     xyz_diff = (moved.xyz_m3[idx] - base.xyz_m3).abs().max().item()
     u_diff = (moved.u_m[idx] - base.u_m).abs().max().item()
     return feat_diff, xyz_diff, u_diff
 
 
-@pytest.fixture(scope="module")
-def tiny_net():
+@pytest.fixture(scope="module", params=DEVICES)
+def tiny_net(request):
     torch.manual_seed(0)
-    return LeaderNet(make_config("tiny")).eval()
+    return LeaderNet(make_config("tiny")).eval().to(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +71,7 @@ def test_shift_not_multiple_of_stride_changes_voxels(tiny_net, small_scan):
     """A shift by 8 bins is not a symmetry of the stride-16 grid: outputs are re-gridded."""
     coords, feats = small_scan
     base, moved = _outputs(tiny_net, coords, feats, 0), _outputs(tiny_net, coords, feats, 8)
+    base.coords_m4, moved.coords_m4 = base.coords_m4.cpu(), moved.coords_m4.cpu()
     shifted = base.coords_m4.clone()
     shifted[:, 1] = (shifted[:, 1] + 8) % 1024
     assert not torch.equal(torch.sort(shifted[:, 1]).values, torch.sort(moved.coords_m4[:, 1])

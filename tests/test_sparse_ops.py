@@ -16,6 +16,7 @@ from leader.sparse import (
     sparse_conv_transpose,
     sparse_max_pool,
 )
+from tests.devices import DEVICES
 from tests.sparse_reference import (
     dense_conv,
     dense_conv_transpose,
@@ -32,45 +33,50 @@ CONV_CASES = [  # kernel, stride, dilation
 ]
 
 
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("cyclic", [True, False])
 @pytest.mark.parametrize(("kernel", "stride", "dilation"), CONV_CASES)
 @pytest.mark.parametrize("in_stride", [1, 2])
-def test_conv_matches_dense(kernel, stride, dilation, cyclic, in_stride):
+def test_conv_matches_dense(kernel, stride, dilation, cyclic, in_stride, device):
     coords, feats = random_grid(kernel * 7 + stride, SHAPE, 0.35, 3, scale=in_stride)
-    x = sparse_at(coords, feats, SHAPE[1] * in_stride, in_stride)
+    x = sparse_at(coords.to(device), feats.to(device), SHAPE[1] * in_stride, in_stride)
     w = torch.randn(kernel**3, 3, 2, dtype=torch.float64)
-    y = sparse_conv(x, w, kernel, stride, dilation, cyclic)
-    ref = dense_conv(densify(x, SHAPE), w, kernel, stride, dilation, cyclic)
-    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, y.stride))
+    y = sparse_conv(x, w.to(device), kernel, stride, dilation, cyclic)
+    x_cpu = sparse_at(coords, feats, SHAPE[1] * in_stride, in_stride)
+    ref = dense_conv(densify(x_cpu, SHAPE), w, kernel, stride, dilation, cyclic)
+    torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), y.stride))
 
 
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("cyclic", [True, False])
 @pytest.mark.parametrize(("kernel", "stride", "dilation"), [(2, 2, 1), (3, 2, 1), (2, 1, 1),
                                                              (3, 1, 2)])
-def test_max_pool_matches_dense(kernel, stride, dilation, cyclic):
+def test_max_pool_matches_dense(kernel, stride, dilation, cyclic, device):
     coords, feats = random_grid(11 + kernel, SHAPE, 0.35, 4)
-    x = sparse_at(coords, feats, SHAPE[1], 1)
+    x = sparse_at(coords.to(device), feats.to(device), SHAPE[1], 1)
     y = sparse_max_pool(x, kernel, stride, dilation, cyclic)
-    ref = dense_max_pool(densify(x, SHAPE, float("-inf")), kernel, stride, dilation, cyclic)
-    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, y.stride))
+    x_cpu = sparse_at(coords, feats, SHAPE[1], 1)
+    ref = dense_max_pool(densify(x_cpu, SHAPE, float("-inf")), kernel, stride, dilation,
+                         cyclic)
+    torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), y.stride))
 
 
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("cyclic", [True, False])
 @pytest.mark.parametrize(("kernel", "stride", "dilation"), [(2, 2, 1), (2, 1, 1), (3, 1, 1),
                                                              (2, 1, 2), (3, 2, 1)])
-def test_conv_transpose_matches_dense(kernel, stride, dilation, cyclic):
+def test_conv_transpose_matches_dense(kernel, stride, dilation, cyclic, device):
     coords, _ = random_grid(23 + kernel, SHAPE, 0.4, 3)
     space = CoordinateSpace(coords, SHAPE[1])
     coarse_shape = (SHAPE[0], *(-(-s // stride) for s in SHAPE[1:]))
-    n_coarse = space.num(stride)
-    feats = torch.randn(n_coarse, 3, dtype=torch.float64)
-    x = SparseTensor(feats, space, stride)
+    feats = torch.randn(space.num(stride), 3, dtype=torch.float64)
     w = torch.randn(kernel**3, 3, 2, dtype=torch.float64)
-    y = sparse_conv_transpose(x, w, kernel, stride, dilation, cyclic)
+    x_dev = SparseTensor(feats.to(device), CoordinateSpace(coords.to(device), SHAPE[1]), stride)
+    y = sparse_conv_transpose(x_dev, w.to(device), kernel, stride, dilation, cyclic)
     assert y.stride == 1
-    ref = dense_conv_transpose(densify(x, coarse_shape), w, kernel, stride, dilation, cyclic,
-                               SHAPE)
-    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, 1))
+    ref = dense_conv_transpose(densify(SparseTensor(feats, space, stride), coarse_shape), w,
+                               kernel, stride, dilation, cyclic, SHAPE)
+    torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), 1))
 
 
 def _gradcheck_input(seed, channels=2):
