@@ -4,12 +4,17 @@ Per scan the pipeline builds the world rays of one HDL-32E revolution (32 x 2170
 rays), casts them (Open3D), refines ranges in float64, draws range noise, ray drop and
 intensities, and assembles the Scan; an optional ``writer(scan)`` hook runs inside the timed
 loop: the rows "+ NCLT write" write every scan as ``velodyne_sync/<utime>.bin`` through
-``leader.data.formats.nclt`` (5 mm records, atomic write with fsync) like the dataset
-generator. The row "generator frame" is the generator's own per-frame path
-(``synth.generate``): sensor poses from a trajectory at the sensor's pose knots (motion
-distortion), the scan, the storable-range filter and the NCLT write. The bare cast is
-``RaycastingScene.cast_rays`` on a prepared float32 ray tensor for the same pose, timed
-interleaved with the pipeline in the same run so that machine load affects both alike.
+``leader.data.formats.nclt`` (5 mm records, atomic write with fsync). These rows time each scan
+and its bare cast interleaved (medians). The bare cast is ``RaycastingScene.cast_rays`` on a
+prepared float32 ray tensor for the same pose.
+
+The row "generator frame" is the generator's own frame loop (``synth.generate.write_frames``):
+sensor poses from a trajectory at the sensor's pose knots (motion distortion), the scan, the
+storable-range filter, and the NCLT write handed to a ``WriteBehind`` thread as the generator
+does. Because writes overlap the next scan, it is timed as whole phases: N bare casts, then the
+N generator frames including the final wait for the writes, alternated (ABAB) so that machine
+load affects both alike; the ratio is of the phase means. The worker-process throughput runs
+the same loop in ``--processes`` single-threaded processes (the generator's ``--workers``).
 
     python benchmarks/bench_synth_scan.py [--preset tiny] [--scans 60] [--threads 2] [--cores 2]
 
@@ -29,8 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from leader.data.formats import nclt
+from leader.io import WriteBehind
 from synth.city import generate_city, preset
-from synth.generate import KnotPoses, _knot_times, keep_storable
+from synth.generate import KnotPoses, _knot_times, _single_threaded_blas, keep_storable
 from synth.presets import dataset_preset
 from synth.raycast import Open3DBackend
 from synth.sensor import Scan, SensorModel
@@ -57,7 +63,7 @@ def _poses(city, n: int) -> list[np.ndarray]:
 def _bare_tensor(backend: Open3DBackend, model: SensorModel, T: np.ndarray):
     rays = np.empty((model.n_rays, 6), dtype=np.float32)
     rays[:, :3] = T[:3, 3] - backend.offset
-    rays[:, 3:] = model.dirs_local_r3 @ T[:3, :3].T
+    rays[:, 3:] = np.matmul(model.dirs_local_cl3, T[:3, :3].T).reshape(-1, 3)  # no big gemm
     return backend._o3c.Tensor.from_numpy(rays)
 
 
@@ -77,19 +83,22 @@ class NcltWriter:
         self._dir.cleanup()
 
 
-def run(preset_name: str, scans: int, threads: int,
-        writer: Callable[[Scan], None] | None = None, motion: bool = False,
-        generator: bool = False) -> dict:
+def _setup(preset_name: str, scans: int, threads: int, generator: bool):
     city = generate_city(preset(preset_name), 0)
-    scene = city.scene()
-    backend = Open3DBackend(scene, threads=threads)
+    backend = Open3DBackend(city.scene(), threads=threads)
     if generator:  # the generator's sensor: exact elevations, pose knots on 10 ms samples
         nclt_tiny = dataset_preset("nclt-tiny")
         model = SensorModel(nclt_tiny.beam(), nclt_tiny.sensor)
     else:
         model = SensorModel("hdl32e")
     poses = _poses(city, scans)
-    traj = Trajectory(100_000 * np.arange(scans, dtype=np.int64), np.stack(poses)).resample(100)
+    return backend, model, poses
+
+
+def run(preset_name: str, scans: int, threads: int,
+        writer: Callable[[Scan], None] | None = None, motion: bool = False) -> dict:
+    """Per-scan medians, each scan timed right after the bare cast of its rays."""
+    backend, model, poses = _setup(preset_name, scans, threads, generator=False)
     rng = np.random.default_rng(0)
     t_bare, t_full = [], []
     for k in range(-3, scans):  # three warm-up rounds
@@ -100,11 +109,7 @@ def run(preset_name: str, scans: int, threads: int,
         bare = time.perf_counter() - t
         pose = (T, poses[min(max(k, 0) + 1, scans - 1)]) if motion else T
         t = time.perf_counter()
-        if generator:  # the poses of synth.generate: knots along a trajectory
-            pose = KnotPoses(traj, np.eye(4), 100_000 * max(k, 0), _knot_times(model))
-        scan = model.scan(backend, pose, 0.0 if generator else 0.1 * k, rng)
-        if generator:
-            scan = keep_storable(scan, model)
+        scan = model.scan(backend, pose, 0.1 * k, rng)
         if writer is not None:
             writer(scan)
         full = time.perf_counter() - t
@@ -112,51 +117,82 @@ def run(preset_name: str, scans: int, threads: int,
             t_bare.append(bare)
             t_full.append(full)
     bare_ms, full_ms = 1e3 * float(np.median(t_bare)), 1e3 * float(np.median(t_full))
-    return {"triangles": scene.n_triangles, "rays": model.n_rays, "bare_ms": bare_ms,
+    return {"triangles": backend.scene.n_triangles, "rays": model.n_rays, "bare_ms": bare_ms,
             "full_ms": full_ms, "scans_per_s": 1e3 / full_ms, "ratio": full_ms / bare_ms}
 
 
+class GeneratorLoop:
+    """The frame loop of ``synth.generate.write_frames`` on benchmark poses, and the bare
+    casts of the same frames' rays."""
+
+    def __init__(self, preset_name: str, scans: int, threads: int) -> None:
+        self.backend, self.model, poses = _setup(preset_name, scans, threads, generator=True)
+        self.threads, self.scans = threads, scans
+        times = 100_000 * np.arange(scans, dtype=np.int64)
+        self.traj = Trajectory(times, np.stack(poses)).resample(100)
+        self.tensors = [_bare_tensor(self.backend, self.model, T) for T in poses]
+        self.writer = NcltWriter()
+        self.rng = np.random.default_rng(0)
+
+    def frames(self) -> float:
+        """Seconds for all frames, writes included (the generator's write-behind)."""
+        t = time.perf_counter()
+        with WriteBehind() as behind:
+            for k in range(self.scans):
+                pose = KnotPoses(self.traj, np.eye(4), 100_000 * k, _knot_times(self.model))
+                scan = keep_storable(self.model.scan(self.backend, pose, 0.0, self.rng),
+                                     self.model)
+                behind.submit(self.writer, scan)
+        return time.perf_counter() - t
+
+    def bare(self) -> float:
+        t = time.perf_counter()
+        for tensor in self.tensors:
+            self.backend._rs.cast_rays(tensor, nthreads=self.threads)
+        return time.perf_counter() - t
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def generator_phases(preset_name: str, scans: int, threads: int, rounds: int = 2) -> dict:
+    """Mean ms per scan of the bare-cast and generator phases, alternated ``rounds`` times."""
+    loop = GeneratorLoop(preset_name, scans, threads)
+    loop.bare(), loop.frames()  # warm-up
+    t_bare = t_full = 0.0
+    for _ in range(rounds):
+        t_bare += loop.bare()
+        t_full += loop.frames()
+    loop.close()
+    n = rounds * scans
+    bare_ms, full_ms = 1e3 * t_bare / n, 1e3 * t_full / n
+    return {"bare_ms": bare_ms, "full_ms": full_ms, "scans_per_s": 1e3 / full_ms,
+            "ratio": full_ms / bare_ms}
+
+
 def _worker(barrier, queue, preset_name: str, scans: int, bare: bool) -> None:
-    """One process of :func:`throughput`: single-threaded cast, the generator frame + write."""
-    city = generate_city(preset(preset_name), 0)
-    backend = Open3DBackend(city.scene(), threads=1)
-    nclt_tiny = dataset_preset("nclt-tiny")
-    model = SensorModel(nclt_tiny.beam(), nclt_tiny.sensor)
-    poses = _poses(city, scans)
-    traj = Trajectory(100_000 * np.arange(scans, dtype=np.int64), np.stack(poses)).resample(100)
-    tensors = [_bare_tensor(backend, model, T) for T in poses] if bare else None
-    writer = None if bare else NcltWriter()
-    rng = np.random.default_rng(0)
-
-    def frame(k: int) -> None:
-        if bare:
-            backend._rs.cast_rays(tensors[k], nthreads=1)
-            return
-        pose = KnotPoses(traj, np.eye(4), 100_000 * k, _knot_times(model))
-        writer(keep_storable(model.scan(backend, pose, 0.0, rng), model))
-
-    for k in range(3):  # warm-up
-        frame(k)
+    """One process of :func:`throughput`: the generator loop, single-threaded cast."""
+    loop = GeneratorLoop(preset_name, scans, threads=1)
+    phase = loop.bare if bare else loop.frames
+    phase()  # warm-up
     barrier.wait()
-    t = time.perf_counter()
-    for k in range(scans):
-        frame(k)
-    queue.put(time.perf_counter() - t)
-    if writer is not None:
-        writer.close()
+    queue.put(phase())
+    loop.close()
 
 
 def throughput(preset_name: str, scans: int, processes: int, bare: bool) -> float:
     """Scans per second of ``processes`` concurrent single-threaded workers (the generator's
-    ``--workers`` mode): all scans over the slowest worker's time."""
+    ``--workers`` mode, single-threaded BLAS like its pool): all scans over the slowest
+    worker's time."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
     barrier, queue = ctx.Barrier(processes), ctx.Queue()
     procs = [ctx.Process(target=_worker, args=(barrier, queue, preset_name, scans, bare))
              for _ in range(processes)]
-    for p in procs:
-        p.start()
+    with _single_threaded_blas():
+        for p in procs:
+            p.start()
     times = [queue.get() for _ in procs]
     for p in procs:
         p.join()
@@ -179,18 +215,19 @@ def main() -> None:
             ("motion (pose pair)", run(*a, motion=True)),
             ("static + NCLT write", run(*a, writer=writer)),
             ("motion + NCLT write", run(*a, writer=writer, motion=True)),
-            ("generator frame", run(*a, writer=writer, generator=True))]
+            ("generator frame", generator_phases(*a))]
     writer.close()
     print(f"preset {args.preset}, {rows[0][1]['triangles']} triangles, "
-          f"{rows[0][1]['rays']} rays per scan, {args.threads} threads, median of {args.scans}")
+          f"{rows[0][1]['rays']} rays per scan, {args.threads} threads, {args.scans} scans "
+          "(medians; generator frame: means of alternated phases)")
     print(f"{'pipeline':<22} {'bare cast ms':>12} {'full scan ms':>12} {'scans/s':>8} "
           f"{'ratio':>6}")
     for name, r in rows:
         print(f"{name:<22} {r['bare_ms']:>12.2f} {r['full_ms']:>12.2f} {r['scans_per_s']:>8.1f} "
               f"{r['ratio']:>6.2f}")
     n = args.processes
-    full = throughput(args.preset, args.scans, n, bare=False)
-    bare = throughput(args.preset, args.scans, n, bare=True)
+    rates = [throughput(args.preset, args.scans, n, bare=b) for b in (False, True, False, True)]
+    full, bare = 2 / (1 / rates[0] + 1 / rates[2]), 2 / (1 / rates[1] + 1 / rates[3])
     print(f"{n} single-threaded worker processes (generator --workers {n}): generator frame "
           f"{full:.1f} scans/s, bare cast {bare:.1f} scans/s, ratio {bare / full:.2f}")
     print("goal: >= 50 scans/s and ratio <= 2.0 on 2 cores")

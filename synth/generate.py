@@ -50,7 +50,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from leader.errors import ConfigError
-from leader.io import atomic_write_text
+from leader.io import WriteBehind, atomic_write_text
 from synth.city import City, generate_city
 from synth.city import preset as city_preset
 from synth.mounts import compose
@@ -296,12 +296,14 @@ def write_frames(world: World, shard: tuple[int, int], threads: int | None = Non
             continue
         backend = _season_backend(world, seq, threads)
         label = f"{seq.name}" + (f" [{shard[0]}/{shard[1]}]" if shard[1] > 1 else "")
-        for k in tqdm(todo, desc=label, unit="frame", disable=not progress, position=position,
-                      leave=position == 0):
-            frame = simulate_frame(world.cfg, seq, k, backend, world.model)
-            for w in world.writers:
-                w.write_frame(frame)
-            written += 1
+        frames = tqdm(todo, desc=label, unit="frame", disable=not progress, position=position,
+                      leave=position == 0)
+        with WriteBehind() as behind:  # frame k is written while frame k + 1 is simulated
+            for k in frames:
+                frame = simulate_frame(world.cfg, seq, k, backend, world.model)
+                for w in world.writers:
+                    behind.submit(w.write_frame, frame)
+                written += 1
     return written
 
 

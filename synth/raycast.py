@@ -10,6 +10,9 @@ All three return :class:`RayHits` in float64 and agree on the triangle ids, so t
 per-triangle labels apply to every backend. Conventions shared by all backends:
 
 - Directions are normalised first, so ``range_n`` is the metric distance along the ray.
+- Origins are one per ray (N, 3), one for all rays (3,), or one per group (G, 3) of N / G
+  consecutive rays (a spinning sensor: one origin per firing column), so that no backend
+  has to repeat an origin N / G times.
 - The engines work in float32 (Open3D and Embree vertices, MuJoCo mesh vertices). To keep
   that from costing precision at city scale, vertices are stored relative to a local origin
   (the scene centre; for MuJoCo each geom's own centre), and with ``refine=True`` (default)
@@ -34,13 +37,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from leader.errors import GeometryError
+from synth.kernels import finish_hits_kernel, pack_rays_kernel
 from synth.scene import Scene
 
 F64 = NDArray[np.float64]
@@ -48,17 +52,26 @@ F64 = NDArray[np.float64]
 
 @dataclass
 class RayHits:
-    """First hits of N rays: range (np.inf = miss), triangle id (-1 = miss), normal, and the
-    cosine between ray and normal (n . u, 0 for misses; its sign tells the side hit)."""
+    """First hits of N rays: range (np.inf = miss), triangle id (-1 = miss) and the cosine
+    between ray and normal (n . u, 0 for misses; its sign tells the side hit)."""
 
     range_n: F64
     tri_id_n: NDArray[np.int64]
-    normal_n3: F64
-    cos_n: F64 | None = None
+    cos_n: F64
+    normals_f3: F64 = field(repr=False)  # the scene's, for normal_n3
 
     @property
     def hit_n(self) -> NDArray[np.bool_]:
         return self.tri_id_n >= 0
+
+    @property
+    def normal_n3(self) -> F64:
+        """Normal of each hit triangle (0 for misses)."""
+        if len(self.normals_f3) == 0:
+            return np.zeros((len(self.tri_id_n), 3))
+        normals = np.take(self.normals_f3, self.tri_id_n, axis=0, mode="clip")
+        normals[~self.hit_n] = 0.0
+        return normals
 
 
 class RaycastBackend(Protocol):
@@ -82,15 +95,15 @@ def available_threads() -> int:
 
 
 def _prepare(origins_n3: ArrayLike, dirs_n3: ArrayLike, unit: bool = False) -> tuple[F64, F64]:
-    """float64 origins ((3,) when shared by all rays, else (N, 3)) and unit directions."""
+    """float64 origins (G, 3), each shared by N / G consecutive rays, and unit directions."""
     o = np.asarray(origins_n3, dtype=np.float64)
     d = np.asarray(dirs_n3, dtype=np.float64)
     if d.ndim != 2 or d.shape[1] != 3:
         raise GeometryError(f"cast: dirs_n3 must be (N, 3), got {d.shape}")
-    if o.size == 3:
-        o = o.reshape(3)
-    elif o.shape != d.shape:
-        raise GeometryError(f"cast: origins {o.shape} do not match dirs {d.shape}")
+    o = o.reshape(1, 3) if o.shape == (3,) else o
+    if o.ndim != 2 or o.shape[1] != 3 or len(o) == 0 or len(d) % len(o):
+        raise GeometryError(f"cast: origins must be (3,), (N, 3) or (G, 3) with G dividing N "
+                            f"= {len(d)}; got {o.shape}")
     if not unit:
         norm = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
         if not np.all(norm > 0):
@@ -99,38 +112,26 @@ def _prepare(origins_n3: ArrayLike, dirs_n3: ArrayLike, unit: bool = False) -> t
     return o, d
 
 
-def _dot_rows(a_n3: F64, b: F64) -> F64:
-    """Row-wise dot products; ``b`` is one vector (3,) or one per row (N, 3)."""
-    # Column arithmetic, not matmul: BLAS threads are slow right after a multi-threaded cast.
-    if b.ndim == 1:
-        return a_n3[:, 0] * b[0] + a_n3[:, 1] * b[1] + a_n3[:, 2] * b[2]
-    return a_n3[:, 0] * b[:, 0] + a_n3[:, 1] * b[:, 1] + a_n3[:, 2] * b[:, 2]
+def per_ray(o_g3: F64, n: int) -> F64:
+    """(N, 3) origins from the (G, 3) group origins of :func:`_prepare`."""
+    if len(o_g3) == 1:
+        return np.broadcast_to(o_g3, (n, 3))
+    return np.repeat(o_g3, n // len(o_g3), axis=0)
 
 
-def finish_hits(scene: Scene, o: F64, u: F64, t_raw: F64, tri: NDArray[np.int64],
-                max_range: float, refine: bool) -> RayHits:
-    """Common tail of every backend: float64 refinement, max range, normals."""
-    hit = tri >= 0
-    tri_c = np.where(hit, tri, 0)
-    normals = np.take(scene.normals_f3, tri_c, axis=0) if scene.n_triangles else np.zeros_like(u)
-    t = np.where(hit, t_raw, np.inf)
-    denom = _dot_rows(normals, u)
-    if refine and scene.n_triangles:
-        t_ref = np.take(scene.plane_d_f, tri_c)
-        t_ref -= _dot_rows(normals, o)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_ref /= denom
-            ok = np.abs(t_ref - t) <= 2e-4 + 1e-5 * t
-        ok &= hit
-        np.copyto(t, t_ref, where=ok)
-    valid = hit & (t <= max_range)
-    if not valid.all():
-        invalid = ~valid
-        t[invalid] = np.inf
-        normals[invalid] = 0.0
-        denom[invalid] = 0.0
-        tri = np.where(valid, tri, -1)
-    return RayHits(t, tri.astype(np.int64, copy=False), normals, denom)
+def finish_hits(scene: Scene, o_g3: F64, u_n3: F64, t_raw: NDArray[np.floating],
+                tri: NDArray[np.integer], max_range: float, refine: bool) -> RayHits:
+    """Common tail of every backend: float64 refinement, max range, cosines (one compiled
+    pass, :func:`synth.kernels.finish_hits_kernel`)."""
+    n = len(u_n3)
+    t_n, tri_n, cos_n = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+    if scene.n_triangles == 0:
+        tri = np.full(n, -1, dtype=np.int64)
+    finish_hits_kernel(np.ascontiguousarray(t_raw), np.ascontiguousarray(tri),
+                       np.ascontiguousarray(o_g3),
+                       np.ascontiguousarray(u_n3), scene.normals_f3, scene.plane_d_f,
+                       float(max_range), bool(refine), t_n, tri_n, cos_n)
+    return RayHits(t_n, tri_n, cos_n, scene.normals_f3)
 
 
 def _scene_offset(scene: Scene) -> F64:
@@ -140,9 +141,6 @@ def _scene_offset(scene: Scene) -> F64:
 
 
 # ----------------------------------------------------------------------------- open3d
-
-
-_O3D_INVALID = np.uint32(0xFFFFFFFF)  # Open3D's INVALID_ID for misses
 
 
 class Open3DBackend:
@@ -167,14 +165,11 @@ class Open3DBackend:
              unit: bool = False) -> RayHits:
         o, u = _prepare(origins_n3, dirs_n3, unit)
         rays = np.empty((len(u), 6), dtype=np.float32)
-        rays[:, :3] = o - self.offset
-        rays[:, 3:] = u
+        pack_rays_kernel(np.ascontiguousarray(o), np.ascontiguousarray(u), self.offset, rays)
         ans = self._rs.cast_rays(self._o3c.Tensor.from_numpy(rays), nthreads=self.threads)
-        t = ans["t_hit"].numpy().astype(np.float64)
-        prim = ans["primitive_ids"].numpy()
-        tri = prim.astype(np.int64)
-        tri[prim == _O3D_INVALID] = -1
-        return finish_hits(self.scene, o, u, t, tri, max_range, self.refine)
+        # UInt32 ids read as int32: Open3D's INVALID_ID 0xFFFFFFFF becomes -1 (ids < 2^31)
+        tri = ans["primitive_ids"].numpy().view(np.int32)
+        return finish_hits(self.scene, o, u, ans["t_hit"].numpy(), tri, max_range, self.refine)
 
 
 # ----------------------------------------------------------------------------- trimesh
@@ -200,7 +195,7 @@ class TrimeshBackend:
         t = np.full(len(u), np.inf)
         tri = np.full(len(u), -1, dtype=np.int64)
         if self.scene.n_triangles:
-            o_local = np.broadcast_to(o - self.offset, u.shape)
+            o_local = per_ray(o - self.offset, len(u))
             index_tri, index_ray, loc = self._ray.intersects_id(
                 o_local, u, multiple_hits=False, return_locations=True)
             index_ray = np.asarray(index_ray, dtype=np.int64)
@@ -275,12 +270,12 @@ class TriangleLocator:
         return out
 
 
-def _group_by_origin(o: F64) -> list[tuple[F64, NDArray[np.int64] | slice]]:
-    """(origin, ray indices) per distinct origin; ``o`` is (3,) or (N, 3)."""
-    if o.ndim == 1:
-        return [(o, slice(None))]
-    uniq, inverse = np.unique(o, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+def _group_by_origin(o_g3: F64, n: int) -> list[tuple[F64, NDArray[np.int64] | slice]]:
+    """(origin, ray indices) per distinct origin of the (G, 3) group origins of N rays."""
+    if len(o_g3) == 1:
+        return [(o_g3[0], slice(None))]
+    uniq, inverse = np.unique(o_g3, axis=0, return_inverse=True)
+    inverse = np.repeat(inverse.reshape(-1), n // len(o_g3))
     order = np.argsort(inverse, kind="stable")
     bounds = np.searchsorted(inverse[order], np.arange(len(uniq) + 1))
     return [(uniq[k], order[bounds[k]:bounds[k + 1]]) for k in range(len(uniq))]
@@ -362,8 +357,8 @@ class MujocoBackend:
         cutoff = float(max_range) if np.isfinite(max_range) else 1e9
         dist = np.full(len(u), -1.0)
         geom = np.full(len(u), -1, dtype=np.int64)
-        o_n3 = np.broadcast_to(o, u.shape)
-        for origin, idx in _group_by_origin(o):
+        o_n3 = per_ray(o, len(u))
+        for origin, idx in _group_by_origin(o, len(u)):
             dist[idx], geom[idx] = self._cast_one_origin(origin, u[idx], cutoff)
         hit = dist >= 0
         tri = np.full(len(u), -1, dtype=np.int64)

@@ -36,6 +36,7 @@ generator state gives the same scan.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,7 +46,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from leader.errors import ConfigError
-from leader.geometry.se3 import invert, matrix_to_quaternion
+from leader.geometry.se3 import interpolate_poses_between, invert, relative_rotvecs
+from synth.kernels import column_directions_kernel, returns_kernel
 from synth.raycast import RaycastBackend, RayHits
 from synth.scene import Scene
 
@@ -177,7 +179,6 @@ class Scan:
     laser_id_n: NDArray[np.uint8]
     column_n: NDArray[np.int32]
     time_offset_n: F64
-    hit_world_n3: F64
     semantic_n: NDArray[np.uint8]
     object_id_n: NDArray[np.int32]
     tri_id_n: NDArray[np.int64]
@@ -197,10 +198,19 @@ class Scan:
     def n_points(self) -> int:
         return len(self.range_n)
 
+    @functools.cached_property
+    def hit_world_n3(self) -> F64:
+        """Noise-free hit points in the world (computed on first use: most writers skip it)."""
+        d = np.take(self.ray_dirs_local_r3, self.ray_index_n, axis=0)
+        return self._to_world(self.beam_origin_3 + self.true_range_n[:, None] * d)
+
     def world_points(self) -> F64:
         """Measured (noisy) points in the world, each with its own column's pose."""
+        return self._to_world(self.points_n3)
+
+    def _to_world(self, local_n3: F64) -> F64:
         T = self.column_poses_c44[self.column_n]
-        return np.einsum("nij,nj->ni", T[:, :3, :3], self.points_n3) + T[:, :3, 3]
+        return np.einsum("nij,nj->ni", T[:, :3, :3], local_n3) + T[:, :3, 3]
 
     def deskewed_points(self) -> F64:
         """Motion-compensated points: the measured world points in the frame at t_ref."""
@@ -211,51 +221,16 @@ class Scan:
 # ----------------------------------------------------------------------------- poses
 
 
-def _quat_to_matrix_n(q_n4: F64) -> F64:
-    w, x, y, z = (q_n4 / np.linalg.norm(q_n4, axis=1, keepdims=True)).T
-    R = np.empty((len(q_n4), 3, 3))
-    R[:, 0] = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], 1)
-    R[:, 1] = np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], 1)
-    R[:, 2] = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1)
-    return R
-
-
 def interpolate_poses(knot_t_k: F64, knots_k44: F64, t_m: F64) -> F64:
     """Poses at times ``t_m`` between knots: SLERP of rotations, linear translations."""
-    q = np.array([matrix_to_quaternion(T[:3, :3]) for T in knots_k44])
-    for k in range(1, len(q)):  # shortest arc between consecutive knots
-        if np.dot(q[k - 1], q[k]) < 0:
-            q[k] = -q[k]
     seg = np.clip(np.searchsorted(knot_t_k, t_m, side="right") - 1, 0, len(knot_t_k) - 2)
     span = np.maximum(knot_t_k[seg + 1] - knot_t_k[seg], 1e-300)
     a = np.clip((t_m - knot_t_k[seg]) / span, 0.0, 1.0)
-    qa, qb = q[seg], q[seg + 1]
-    theta = np.arccos(np.clip(np.einsum("ij,ij->i", qa, qb), -1.0, 1.0))
-    small = theta < 1e-9
-    s = np.where(small, 1.0, np.sin(theta))
-    wa = np.where(small, 1 - a, np.sin((1 - a) * theta) / s)
-    wb = np.where(small, a, np.sin(a * theta) / s)
-    out = np.zeros((len(t_m), 4, 4))
-    out[:, :3, :3] = _quat_to_matrix_n(wa[:, None] * qa + wb[:, None] * qb)
-    ta, tb = knots_k44[seg, :3, 3], knots_k44[seg + 1, :3, 3]
-    out[:, :3, 3] = (1 - a)[:, None] * ta + a[:, None] * tb
-    out[:, 3, 3] = 1.0
-    return out
+    rotvec_k3 = relative_rotvecs(knots_k44[:-1, :3, :3], knots_k44[1:, :3, :3])
+    return interpolate_poses_between(knots_k44[seg], knots_k44[seg + 1], a, rotvec_k3[seg])
 
 
 # ----------------------------------------------------------------------------- the sensor
-
-
-def _rotate_rows(R_33: F64, v_3n: F64) -> F64:
-    """(N, 3) rows R @ v for vectors stored as three contiguous rows (3, N).
-
-    Column-wise arithmetic instead of a matmul: right after a multi-threaded ray cast, BLAS
-    threads fight the caster's threads (measured: 69k x 3 @ 3 x 3 took 50 ms instead of 1 ms).
-    """
-    out = np.empty((v_3n.shape[1], 3))
-    for i in range(3):
-        out[:, i] = R_33[i, 0] * v_3n[0] + R_33[i, 1] * v_3n[1] + R_33[i, 2] * v_3n[2]
-    return out
 
 
 class SensorModel:
@@ -278,8 +253,6 @@ class SensorModel:
         self.elevation_l = np.radians(t.elevation_deg_l)
         self.dirs_local_cl3 = self._directions()
         self.dirs_local_r3 = self.dirs_local_cl3.reshape(-1, 3)
-        self._dirs_soa_3cl = np.ascontiguousarray(np.moveaxis(self.dirs_local_cl3, -1, 0))
-        self._dirs_soa_3r = self._dirs_soa_3cl.reshape(3, -1)
         L = t.n_lasers
         self.laser_r = np.tile(np.arange(L, dtype=np.uint8), self.columns)
         self.column_r = np.repeat(np.arange(self.columns, dtype=np.int32), L)
@@ -329,83 +302,66 @@ class SensorModel:
         """Simulate one revolution starting at ``t0`` (see the module docstring)."""
         poses = self.column_poses(pose_at, t0)
         t_ref, T_ref = self.reference_pose(pose_at, t0, poses)
-        static = poses.strides[0] == 0  # one pose for every column
-        origins, dirs = self._world_rays(poses, static)
+        origins, dirs = self._world_rays(poses, poses.strides[0] == 0)
         hits = backend.cast(origins, dirs, self.max_range, unit=True)
-        r_all = hits.range_n
-        keep = np.flatnonzero((r_all >= self.min_range) & (r_all <= self.max_range))
-        keep, tri, r_true, r_meas, intensity = self._returns(backend.scene, hits, keep, dirs, rng)
-        u = np.take(dirs, keep, axis=0)
-        o = origins if static else np.take(origins, keep, axis=0)
+        ray, tri, r_true, r_meas, intensity = self._returns(backend.scene, hits, rng)
         scene = backend.scene
-        points = r_meas[:, None] * np.take(self.dirs_local_r3, keep, axis=0)
+        points = np.take(self.dirs_local_r3, ray, axis=0)
+        points *= r_meas[:, None]
         if self.beam_origin.any():
             points += self.beam_origin
         return Scan(
-            points_n3=points, intensity_n=intensity, laser_id_n=np.take(self.laser_r, keep),
-            column_n=np.take(self.column_r, keep), time_offset_n=np.take(self.time_r, keep),
-            hit_world_n3=o + r_true[:, None] * u, semantic_n=np.take(scene.semantic_f, tri),
+            points_n3=points, intensity_n=intensity, laser_id_n=np.take(self.laser_r, ray),
+            column_n=np.take(self.column_r, ray), time_offset_n=np.take(self.time_r, ray),
+            semantic_n=np.take(scene.semantic_f, tri),
             object_id_n=np.take(scene.object_id_f, tri), tri_id_n=tri, range_n=r_meas,
-            true_range_n=r_true, ray_index_n=keep, t0=float(t0),
+            true_range_n=r_true, ray_index_n=ray, t0=float(t0),
             t_ref=float(t_ref), T_ref_44=T_ref, column_poses_c44=poses,
             column_time_c=self.column_time_c, column_azimuth_c=self.column_azimuth_c,
             ray_dirs_local_r3=self.dirs_local_r3, beam_origin_3=self.beam_origin)
 
     def _world_rays(self, poses_c44: F64, static: bool) -> tuple[F64, F64]:
-        """World origins ((3,) if static, else (R, 3)) and unit directions (R, 3)."""
-        if static:
-            T = poses_c44[0]
-            origin = (T[:3, :3] * self.beam_origin).sum(axis=1) + T[:3, 3]
-            return origin, _rotate_rows(T[:3, :3], self._dirs_soa_3r)
-        L = self.table.n_lasers
-        R = poses_c44[:, :3, :3]
-        dirs = np.empty((self.columns, L, 3))
-        for i in range(3):  # column by column: no BLAS (its threads fight the ray caster's)
-            dirs[..., i] = (R[:, i, 0, None] * self._dirs_soa_3cl[0]
-                            + R[:, i, 1, None] * self._dirs_soa_3cl[1]
-                            + R[:, i, 2, None] * self._dirs_soa_3cl[2])
-        o_c3 = np.einsum("cij,j->ci", R, self.beam_origin) + poses_c44[:, :3, 3]
-        return np.repeat(o_c3, L, axis=0), dirs.reshape(-1, 3)
+        """World ray origins, (3,) if static else one per column (C, 3), and unit directions
+        (R, 3) in column-major ray order."""
+        # Not one (R, 3) @ (3, 3) matmul: OpenBLAS threads spin after a large product and
+        # halve the speed of the next 2-thread ray cast.
+        R = poses_c44[:1, :3, :3] if static else poses_c44[:, :3, :3]
+        dirs = np.empty((self.n_rays, 3))
+        column_directions_kernel(np.ascontiguousarray(R), self.dirs_local_cl3, dirs)
+        origins = R @ self.beam_origin + poses_c44[: len(R), :3, 3]
+        return (origins[0] if static else origins), dirs
 
-    def _returns(self, scene: Scene, hits: RayHits, keep: NDArray[np.int64], dirs: F64,
-                 rng: np.random.Generator) -> tuple[NDArray[np.int64], NDArray[np.int64], F64,
-                                                    F64, NDArray[np.uint8]]:
-        """Steps 4-6 on the rays that hit: (kept rays, triangles, true range, measured range,
-        intensity). One uniform draw per ray decides the drop, one dithers the intensity
-        (uniform, same std as ``intensity_noise``); survivors get Gaussian range noise."""
-        p = self.params
-        r_true = np.take(hits.range_n, keep)
-        tri = np.take(hits.tri_id_n, keep)
-        if hits.cos_n is not None:
-            cos = np.abs(np.take(hits.cos_n, keep))
-        else:  # a backend that does not report it
-            cos = np.abs(np.einsum("ij,ij->i", np.take(hits.normal_n3, keep, 0),
-                                   np.take(dirs, keep, 0)))
-        falloff = r_true * (1.0 / p.falloff_range)
-        falloff *= falloff
-        falloff += 1.0
-        strength = np.take(scene.reflectivity_f, tri)
-        strength *= cos
-        strength /= falloff
-        u2 = rng.random(2 * len(keep))
-        ok = np.flatnonzero(u2[: len(keep)] >= self.expected_drop_probability(strength))
-        r_true, strength = np.take(r_true, ok), np.take(strength, ok)
-        r_meas = rng.standard_normal(len(ok))
+    def _returns(self, scene: Scene, hits: RayHits, rng: np.random.Generator
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], F64, F64, NDArray[np.uint8]]:
+        """Steps 3-6: (kept rays, triangles, true range, measured range, intensity) of the
+        rays whose true range is in [min_range, max_range]. Two uniform draws per ray (float32:
+        2^-24 resolution) decide the drop and dither the intensity (uniform, same std as
+        ``intensity_noise``); survivors get Gaussian range noise. The compiled loop
+        (:func:`synth.kernels.returns_kernel`) evaluates :meth:`expected_drop_probability`."""
+        p, n = self.params, len(hits.range_n)
+        uniform_2n = rng.random((2, n), dtype=np.float32)
+        ray, tri, r_true = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n)
+        intensity = np.empty(n, np.uint8)
+        m = returns_kernel(hits.range_n, hits.tri_id_n, hits.cos_n, scene.reflectivity_f,
+                           float(self.min_range), float(self.max_range), 1.0 / p.falloff_range,
+                           p.drop_probability, p.low_return_drop, 1.0 / p.low_return_threshold,
+                           p.intensity_noise * np.sqrt(12.0), 255.0 * p.intensity_gain,
+                           uniform_2n, ray, tri, r_true, intensity)
+        r_true = r_true[:m]
+        r_meas = rng.standard_normal(m)
         r_meas *= p.range_noise_sigma
         r_meas += r_true
-        level = np.take(u2[len(keep):], ok)
-        level -= 0.5
-        level *= p.intensity_noise * np.sqrt(12.0)
-        level += (255.0 * p.intensity_gain) * strength
-        np.rint(level, out=level)
-        intensity = np.clip(level, 0, 255).astype(np.uint8)
-        return np.take(keep, ok), np.take(tri, ok), r_true, r_meas, intensity
+        return ray[:m], tri[:m], r_true, r_meas, intensity[:m]
 
-    def expected_drop_probability(self, strength_n: F64) -> F64:
-        """Drop probability of returns with the given strengths (step 6)."""
+    def expected_drop_probability(self, strength_n: NDArray[np.floating]) -> NDArray[np.floating]:
+        """Drop probability of returns with the given strengths (step 6), in their dtype."""
         p = self.params
-        return p.drop_probability + (1 - p.drop_probability) * p.low_return_drop * np.clip(
-            1.0 - strength_n / p.low_return_threshold, 0.0, 1.0)
+        prob = strength_n * (-1.0 / p.low_return_threshold)
+        prob += 1.0
+        np.clip(prob, 0.0, 1.0, out=prob)
+        prob *= (1 - p.drop_probability) * p.low_return_drop
+        prob += p.drop_probability
+        return prob
 
 
 # ----------------------------------------------------------------------------- column arrays

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from leader.errors import ConfigError, GeometryError
-from leader.geometry.se3 import is_rotation
+from leader.geometry.se3 import interpolate_poses_between, is_rotation, relative_rotvecs
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -45,7 +45,7 @@ class Trajectory:
 
     times_us: I64
     poses_n44: F64
-    _quats_n4: F64 = field(init=False, repr=False, compare=False)
+    _rotvecs_n3: F64 = field(init=False, repr=False, compare=False)  # sample i -> i + 1
 
     def __post_init__(self) -> None:
         times = np.asarray(self.times_us)
@@ -64,7 +64,8 @@ class Trajectory:
             raise GeometryError("Trajectory.poses_n44: contains NaN or infinite values")
         object.__setattr__(self, "times_us", times.astype(np.int64))
         object.__setattr__(self, "poses_n44", poses)
-        object.__setattr__(self, "_quats_n4", Rotation.from_matrix(poses[:, :3, :3]).as_quat())
+        R = poses[:, :3, :3]
+        object.__setattr__(self, "_rotvecs_n3", relative_rotvecs(R[:-1], R[1:]))
 
     def __len__(self) -> int:
         return len(self.times_us)
@@ -98,14 +99,12 @@ class Trajectory:
         return idx, alpha
 
     def _interpolate(self, idx_m: I64, alpha_m: F64) -> F64:
-        nxt = np.minimum(idx_m + 1, len(self) - 1)
-        q = slerp_quaternions(self._quats_n4[idx_m], self._quats_n4[nxt], alpha_m)
-        out = np.repeat(np.eye(4)[None], len(idx_m), axis=0)
-        out[:, :3, :3] = Rotation.from_quat(q).as_matrix()
-        a = alpha_m[:, None]
-        out[:, :3, 3] = (1 - a) * self.poses_n44[idx_m, :3, 3] + a * self.poses_n44[nxt, :3, 3]
-        exact = alpha_m == 0.0  # at a sample time: the stored pose itself, bit for bit
-        out[exact] = self.poses_n44[idx_m[exact]]
+        out = self.poses_n44[idx_m]  # at a sample time: the stored pose itself, bit for bit
+        between = np.flatnonzero(alpha_m > 0.0)  # never at the last sample (alpha 0 there)
+        if len(between):
+            i = idx_m[between]
+            out[between] = interpolate_poses_between(self.poses_n44[i], self.poses_n44[i + 1],
+                                                     alpha_m[between], self._rotvecs_n3[i])
         return out
 
     def resample(self, rate_hz: float, start_us: int | None = None) -> Trajectory:
@@ -157,21 +156,6 @@ class Trajectory:
         """The same motion expressed in another world frame: T_new_old @ T_old_body."""
         return Trajectory(self.times_us, np.asarray(T_new_old_44, dtype=np.float64) @
                           self.poses_n44)
-
-
-def slerp_quaternions(qa_n4: F64, qb_n4: F64, alpha_n: F64) -> F64:
-    """Vectorised SLERP between unit quaternions (any component order), shortest arc."""
-    qb = np.where(np.sum(qa_n4 * qb_n4, axis=1, keepdims=True) < 0, -qb_n4, qb_n4)
-    dot = np.clip(np.sum(qa_n4 * qb, axis=1), -1.0, 1.0)
-    theta = np.arccos(dot)
-    sin_t = np.sin(theta)
-    small = theta < 1e-9
-    safe = np.where(small, 1.0, sin_t)
-    a = alpha_n
-    wa = np.where(small, 1 - a, np.sin((1 - a) * theta) / safe)
-    wb = np.where(small, a, np.sin(a * theta) / safe)
-    q = wa[:, None] * qa_n4 + wb[:, None] * qb
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def from_ground_truth(

@@ -55,8 +55,25 @@ def test_registry_and_errors(scene: Scene) -> None:
     b = make_backend("open3d", scene)
     with pytest.raises(GeometryError):
         b.cast(np.zeros(3), np.zeros((4, 3)))
+    with pytest.raises(GeometryError, match="G dividing N"):
+        b.cast(np.zeros((3, 3)), np.ones((4, 3)))
     with pytest.raises(GeometryError):
-        b.cast(np.zeros((2, 3)), np.ones((4, 3)))
+        b.cast(np.zeros((2, 2)), np.ones((4, 3)))
+
+
+def test_group_origins_equal_per_ray_origins(city: City, backends: dict) -> None:
+    """One origin per group of consecutive rays casts like the origin repeated per ray."""
+    o, d = lidar_rays(city, n_origins=3)
+    n_groups = 3
+    d = d[: len(d) // n_groups * n_groups]
+    o_g3 = o[:: len(d) // n_groups][:n_groups] + np.array([0.0, 0.0, 0.3])
+    o_n3 = np.repeat(o_g3, len(d) // n_groups, axis=0)
+    for name, b in backends.items():
+        grouped, per_ray = b.cast(o_g3, d, 100.0), b.cast(o_n3, d, 100.0)
+        assert grouped.hit_n.sum() > 0.5 * len(d), name
+        assert np.array_equal(grouped.tri_id_n, per_ray.tri_id_n), name
+        both = grouped.hit_n  # the float64 refinement sums in another order: ulps apart
+        assert np.allclose(grouped.range_n[both], per_ray.range_n[both], rtol=0, atol=1e-9), name
 
 
 @pytest.mark.parametrize("refine", [False, True])

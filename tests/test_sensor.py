@@ -333,3 +333,29 @@ def test_column_arrays_round_trip(city: City, city_backend, order: str) -> None:
     row_of_laser = np.argsort(cols.laser_id_l)
     key = row_of_laser[scan.laser_id_n] * 2170 + scan.column_n
     assert np.allclose(pts, scan.points_n3[np.argsort(key)], atol=1e-9)
+
+
+def test_compiled_returns_equal_the_numpy_formulas(ring: Scene) -> None:
+    """The compiled per-ray loop applies steps 5-6 of the module docstring exactly."""
+    from synth.kernels import returns_kernel
+
+    p = SensorParams(drop_probability=0.02, low_return_drop=0.6, low_return_threshold=0.3,
+                     min_range=3.0)
+    model = SensorModel("hdl32e", p)
+    hits = make_backend("open3d", ring).cast(np.zeros(3), model.dirs_local_r3, 100.0)
+    n = len(hits.range_n)
+    uniform = np.random.default_rng(8).random((2, n), dtype=np.float32)
+    out = (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n), np.empty(n, np.uint8))
+    m = returns_kernel(hits.range_n, hits.tri_id_n, hits.cos_n, ring.reflectivity_f, 3.0, 100.0,
+                       1 / p.falloff_range, p.drop_probability, p.low_return_drop,
+                       1 / p.low_return_threshold, p.intensity_noise * np.sqrt(12.0),
+                       255.0 * p.intensity_gain, uniform, *out)
+    r = hits.range_n
+    strength = ring.reflectivity_f[hits.tri_id_n] * np.abs(hits.cos_n) / (
+        1 + (r / p.falloff_range) ** 2)
+    keep = (r >= 3.0) & (r <= 100.0) & (uniform[0] >= model.expected_drop_probability(strength))
+    level = np.rint((uniform[1] - 0.5) * p.intensity_noise * np.sqrt(12.0) + 255.0 * strength)
+    assert 0 < m < n and np.array_equal(out[0][:m], np.flatnonzero(keep))
+    assert np.array_equal(out[1][:m], hits.tri_id_n[keep])
+    assert np.array_equal(out[2][:m], r[keep])
+    assert np.array_equal(out[3][:m], np.clip(level, 0, 255)[keep].astype(np.uint8))

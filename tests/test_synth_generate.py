@@ -172,9 +172,10 @@ def test_cli_end_to_end_with_previews(tmp_path: Path) -> None:
     out = tmp_path / "cli"
     result = runner.invoke(app, ["synth", "--preset", "nclt-tiny", "--out", str(out),
                                  "--frames", "1", "--preview", "--seed", "3",
-                                 "--format", "nclt,native", "--no-progress"])
+                                 "--format", "nclt,native", "--no-progress"],
+                           env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output
-    assert "3 sequences, 3 frames" in result.output
+    assert "3 sequences, 3 frames" in " ".join(result.output.split())  # however it wraps
     for name in ("city.png", "scan_2030-01-15.png"):
         with Image.open(out / "preview" / name) as image:
             assert image.size[0] >= 800 and sum(c > 0 for c in image.convert("L").histogram()) > 20

@@ -106,10 +106,13 @@ def axis_angle_to_matrix(axis_3: ArrayLike, angle: float) -> F64:
 
 
 def rotation_angle_deg(R_a: ArrayLike, R_b: ArrayLike) -> float:
-    """Geodesic angle in degrees between two rotations, arccos((tr(Ra^T Rb) - 1) / 2)."""
-    R_rel = np.asarray(R_a, dtype=np.float64).T @ np.asarray(R_b, dtype=np.float64)
-    cos = np.clip((np.trace(R_rel) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.degrees(np.arccos(cos)))
+    """Geodesic angle in degrees between two rotations: atan2(sin, cos) of R = Ra^T Rb with
+    cos = (tr R - 1) / 2 and sin = |vee(R - R^T)| / 2. Unlike arccos(cos) alone, whose
+    resolution near 0 is sqrt(machine epsilon) = 1e-6 deg, this resolves ~1e-14 deg."""
+    R = np.asarray(R_a, dtype=np.float64).T @ np.asarray(R_b, dtype=np.float64)
+    sin = 0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    cos = 0.5 * (np.trace(R) - 1.0)
+    return float(np.degrees(np.arctan2(sin, cos)))
 
 
 def pose_error(T_est: ArrayLike, T_gt: ArrayLike) -> tuple[float, float]:
@@ -194,3 +197,64 @@ def interpolate_pose(T_a: ArrayLike, T_b: ArrayLike, alpha: float) -> F64:
         q = (np.sin((1 - alpha) * theta) * qa + np.sin(alpha * theta) * qb) / np.sin(theta)
     t = (1 - alpha) * A[:3, 3] + alpha * B[:3, 3]
     return make_pose(quaternion_to_matrix(q), t)
+
+
+
+def so3_exp(w_n3: ArrayLike) -> F64:
+    """(N, 3, 3) rotations of rotation vectors (Rodrigues; Taylor series below 1e-4 rad)."""
+    w = np.asarray(w_n3, dtype=np.float64)
+    theta2 = np.einsum("ij,ij->i", w, w)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)  # sin(t) / t
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    R = a[:, None, None] * K + b[:, None, None] * np.matmul(K, K)
+    R[:, [0, 1, 2], [0, 1, 2]] += 1.0
+    return R
+
+
+def so3_log(R_n33: ArrayLike) -> F64:
+    """(N, 3) rotation vectors (angle in [0, pi]) of rotations; exact near 0 and near pi."""
+    R = np.asarray(R_n33, dtype=np.float64)
+    v = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                        R[:, 1, 0] - R[:, 0, 1]], axis=1)  # sin(theta) * axis
+    sin = np.linalg.norm(v, axis=1)
+    cos = 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0)
+    theta = np.arctan2(sin, cos)
+    scale = np.where(sin > 1e-12, theta / np.where(sin > 1e-12, sin, 1.0), 1.0 + theta**2 / 6)
+    w = scale[:, None] * v
+    near_pi = cos < -0.99  # sin is inaccurate there: axis from the symmetric part
+    if near_pi.any():
+        Rp, thp = R[near_pi], theta[near_pi]
+        B = 0.5 * (Rp + Rp.transpose(0, 2, 1)) - cos[near_pi, None, None] * np.eye(3)
+        k = np.argmax(np.einsum("nii->ni", B), axis=1)
+        axis = B[np.arange(len(B)), :, k]  # (1 - cos) a a_k: the k-th column
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        sign = np.where(np.einsum("ij,ij->i", axis, v[near_pi]) < 0, -1.0, 1.0)
+        w[near_pi] = (sign * thp)[:, None] * axis
+    return w
+
+
+def relative_rotvecs(R_a_m33: ArrayLike, R_b_m33: ArrayLike) -> F64:
+    """(M, 3) rotation vectors log(R_a^T R_b): the shortest turn from each R_a to its R_b."""
+    Ra, Rb = np.asarray(R_a_m33, dtype=np.float64), np.asarray(R_b_m33, dtype=np.float64)
+    return so3_log(np.matmul(Ra.transpose(0, 2, 1), Rb))
+
+
+def interpolate_poses_between(T_a_m44: ArrayLike, T_b_m44: ArrayLike, alpha_m: ArrayLike,
+                              rotvec_m3: ArrayLike | None = None) -> F64:
+    """(M, 4, 4) poses a fraction ``alpha_m`` from T_a to T_b: rotation R_a exp(alpha w) with
+    w = log(R_a^T R_b) (the geodesic, i.e. SLERP; pass ``rotvec_m3`` = w when it is cached),
+    translation linear. The vectorised :func:`interpolate_pose`; alpha = 0 gives R_a exactly."""
+    A, B = np.asarray(T_a_m44, dtype=np.float64), np.asarray(T_b_m44, dtype=np.float64)
+    a = np.asarray(alpha_m, dtype=np.float64)
+    w = relative_rotvecs(A[:, :3, :3], B[:, :3, :3]) if rotvec_m3 is None else rotvec_m3
+    out = np.zeros((len(a), 4, 4))
+    out[:, :3, :3] = np.matmul(A[:, :3, :3], so3_exp(a[:, None] * w))
+    out[:, :3, 3] = (1 - a)[:, None] * A[:, :3, 3] + a[:, None] * B[:, :3, 3]
+    out[:, 3, 3] = 1.0
+    return out

@@ -98,20 +98,23 @@ def encode_records(
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise format_error(path, "points", "(N, 3) metres", f"shape {pts.shape}")
-    if not np.all(np.isfinite(pts)):
-        raise format_error(path, "points", "finite values", "NaN or infinity")
     # in place: the same operations as np.rint((pts - OFFSET_M) / SCALE_M), without the fresh
     # temporaries whose page faults cost ~10x the arithmetic on a large scan
     raw = pts - OFFSET_M
     raw /= SCALE_M
     np.rint(raw, out=raw)
-    if not clip and (raw.min(initial=0) < 0 or raw.max(initial=0) > 65535):
+    lo, hi = float(raw.min(initial=0.0)), float(raw.max(initial=0.0))  # NaN propagates
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise format_error(path, "points", "finite values", "NaN or infinity")
+    if clip:
+        np.clip(raw, 0, 65535, out=raw)
+    elif lo < 0 or hi > 65535:
         bad = pts[np.any((raw < 0) | (raw > 65535), axis=1)][0]
         raise format_error(path, "points", f"coordinates in [{MIN_COORD_M}, {MAX_COORD_M}] m "
                            "(pass clip=True to clip)", f"point {bad.tolist()}")
     records = np.empty(len(pts), dtype=RECORD_DTYPE)
-    raw = np.clip(raw, 0, 65535, out=raw).astype(np.uint16)
-    records["x"], records["y"], records["z"] = raw[:, 0], raw[:, 1], raw[:, 2]
+    # x, y, z are the first three little-endian uint16 words of each 8-byte record
+    np.copyto(records.view("<u2").reshape(-1, 4)[:, :3], raw, casting="unsafe")
     records["intensity"] = as_uint8(intensity, (len(pts),), path, "intensity")
     records["laser_id"] = as_uint8(laser_id, (len(pts),), path, "laser_id")
     return records

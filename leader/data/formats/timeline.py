@@ -59,7 +59,8 @@ def interpolate_poses(
     max_gap: int | None = None,
     source: PathLike | None = None,
 ) -> F64:
-    """Poses at the query times: SLERP on rotation, linear on translation (se3.interpolate_pose).
+    """Poses at the query times: SLERP on rotation, linear on translation
+    (:func:`leader.geometry.se3.interpolate_poses_between`).
 
     Unlike the Oxford SDK, whose integer division floors the fraction to the lower pose, the
     fraction here is the exact (t - t0) / (t1 - t0) in float64. Queries outside the track, or
@@ -76,17 +77,20 @@ def interpolate_poses(
         return np.empty((0, 4, 4))
     if ts.size == 1:  # every query equals the single row (checked above)
         return np.repeat(poses, q.size, axis=0)
-    hi = np.clip(np.searchsorted(ts, q, side="left"), 1, ts.size - 1)
+    j = np.clip(np.searchsorted(ts, q, side="left"), 1, ts.size - 1)
+    i = j - 1
+    exact_i, exact_j = q == ts[i], q == ts[j]  # exact hits: copies, no quaternion round trip
+    between = ~(exact_i | exact_j)
+    gap = ts[j] - ts[i]
+    if max_gap is not None and np.any(between & (gap > max_gap)):
+        k = int(np.flatnonzero(between & (gap > max_gap))[0])
+        raise format_error(source, "track timestamps", f"gaps <= {max_gap} around queries",
+                           f"gap {int(gap[k])} at query index {k}")
     out = np.empty((q.size, 4, 4))
-    for k in range(q.size):
-        j = int(hi[k])
-        i = j - 1
-        if q[k] in (ts[i], ts[j]):  # exact hit: copy, no quaternion round trip
-            out[k] = poses[i] if q[k] == ts[i] else poses[j]
-            continue
-        if max_gap is not None and ts[j] - ts[i] > max_gap:
-            raise format_error(source, "track timestamps", f"gaps <= {max_gap} around queries",
-                               f"gap {int(ts[j] - ts[i])} at query index {k}")
-        alpha = float(q[k] - ts[i]) / float(ts[j] - ts[i])
-        out[k] = se3.interpolate_pose(poses[i], poses[j], alpha)
+    out[exact_i] = poses[i[exact_i]]
+    out[exact_j & ~exact_i] = poses[j[exact_j & ~exact_i]]
+    if between.any():
+        ib, jb = i[between], j[between]
+        alpha = (q[between] - ts[ib]).astype(np.float64) / gap[between].astype(np.float64)
+        out[between] = se3.interpolate_poses_between(poses[ib], poses[jb], alpha)
     return out
