@@ -7,6 +7,7 @@ RobotCar SDK: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -200,21 +201,53 @@ def interpolate_pose(T_a: ArrayLike, T_b: ArrayLike, alpha: float) -> F64:
 
 
 
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _exp_into(wx: float, wy: float, wz: float, out_33: F64) -> None:
+    """Rodrigues: exp([w]x) = I + a K + b K^2, K^2 = w w^T - theta^2 I, a = sin(t) / t,
+    b = (1 - cos t) / t^2 (Taylor series below 1e-4 rad). Zero gives the identity exactly."""
+    theta2 = wx * wx + wy * wy + wz * wz
+    theta = np.sqrt(theta2)
+    if theta < 1e-4:
+        a, b = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
+    else:
+        a, b = np.sin(theta) / theta, (1.0 - np.cos(theta)) / theta2
+    out_33[0, 0] = 1.0 + b * (wx * wx - theta2)
+    out_33[1, 1] = 1.0 + b * (wy * wy - theta2)
+    out_33[2, 2] = 1.0 + b * (wz * wz - theta2)
+    out_33[0, 1], out_33[1, 0] = b * wx * wy - a * wz, b * wx * wy + a * wz
+    out_33[0, 2], out_33[2, 0] = b * wx * wz + a * wy, b * wx * wz - a * wy
+    out_33[1, 2], out_33[2, 1] = b * wy * wz - a * wx, b * wy * wz + a * wx
+
+
+@_jit
+def _so3_exp_kernel(w_n3: F64, out_n33: F64) -> None:
+    for i in range(len(w_n3)):
+        _exp_into(w_n3[i, 0], w_n3[i, 1], w_n3[i, 2], out_n33[i])
+
+
+@_jit
+def _interpolate_kernel(A_m44: F64, B_m44: F64, alpha_m: F64, w_m3: F64, out_m44: F64) -> None:
+    E = np.empty((3, 3))
+    for i in range(len(alpha_m)):
+        a = alpha_m[i]
+        _exp_into(a * w_m3[i, 0], a * w_m3[i, 1], a * w_m3[i, 2], E)
+        for r in range(3):
+            for c in range(3):
+                out_m44[i, r, c] = A_m44[i, r, 0] * E[0, c] + A_m44[i, r, 1] * E[1, c] \
+                    + A_m44[i, r, 2] * E[2, c]
+            out_m44[i, r, 3] = (1.0 - a) * A_m44[i, r, 3] + a * B_m44[i, r, 3]
+        out_m44[i, 3, 0], out_m44[i, 3, 1], out_m44[i, 3, 2], out_m44[i, 3, 3] = 0, 0, 0, 1
+
+
 def so3_exp(w_n3: ArrayLike) -> F64:
     """(N, 3, 3) rotations of rotation vectors (Rodrigues; Taylor series below 1e-4 rad)."""
-    w = np.asarray(w_n3, dtype=np.float64)
-    theta2 = np.einsum("ij,ij->i", w, w)
-    theta = np.sqrt(theta2)
-    small = theta < 1e-4
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)  # sin(t) / t
-    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
-    K = np.zeros((len(w), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    R = a[:, None, None] * K + b[:, None, None] * np.matmul(K, K)
-    R[:, [0, 1, 2], [0, 1, 2]] += 1.0
-    return R
+    w = np.ascontiguousarray(w_n3, dtype=np.float64).reshape(-1, 3)
+    out = np.empty((len(w), 3, 3))
+    _so3_exp_kernel(w, out)
+    return out
 
 
 def so3_log(R_n33: ArrayLike) -> F64:
@@ -253,8 +286,7 @@ def interpolate_poses_between(T_a_m44: ArrayLike, T_b_m44: ArrayLike, alpha_m: A
     A, B = np.asarray(T_a_m44, dtype=np.float64), np.asarray(T_b_m44, dtype=np.float64)
     a = np.asarray(alpha_m, dtype=np.float64)
     w = relative_rotvecs(A[:, :3, :3], B[:, :3, :3]) if rotvec_m3 is None else rotvec_m3
-    out = np.zeros((len(a), 4, 4))
-    out[:, :3, :3] = np.matmul(A[:, :3, :3], so3_exp(a[:, None] * w))
-    out[:, :3, 3] = (1 - a)[:, None] * A[:, :3, 3] + a[:, None] * B[:, :3, 3]
-    out[:, 3, 3] = 1.0
+    out = np.empty((len(a), 4, 4))
+    _interpolate_kernel(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                        np.ascontiguousarray(a), np.ascontiguousarray(w, dtype=np.float64), out)
     return out
