@@ -101,19 +101,15 @@ def skew(v_3: ArrayLike) -> F64:
 
 
 def axis_angle_to_matrix(axis_3: ArrayLike, angle: float) -> F64:
-    """Rodrigues' formula exp(angle [axis]x) for a unit axis."""
-    K = skew(axis_3)
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+    """Rodrigues' formula exp(angle [axis]x) for a unit axis (:func:`so3_exp`)."""
+    return so3_exp(np.asarray(axis_3, dtype=np.float64) * angle)[0]
 
 
 def rotation_angle_deg(R_a: ArrayLike, R_b: ArrayLike) -> float:
-    """Geodesic angle in degrees between two rotations: atan2(sin, cos) of R = Ra^T Rb with
-    cos = (tr R - 1) / 2 and sin = |vee(R - R^T)| / 2. Unlike arccos(cos) alone, whose
-    resolution near 0 is sqrt(machine epsilon) = 1e-6 deg, this resolves ~1e-14 deg."""
-    R = np.asarray(R_a, dtype=np.float64).T @ np.asarray(R_b, dtype=np.float64)
-    sin = 0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    cos = 0.5 * (np.trace(R) - 1.0)
-    return float(np.degrees(np.arctan2(sin, cos)))
+    """Geodesic angle in degrees between two rotations, |log(Ra^T Rb)| (:func:`so3_log`, an
+    atan2: arccos((tr - 1) / 2) alone cannot resolve angles below ~1e-6 deg)."""
+    Ra, Rb = np.asarray(R_a, dtype=np.float64), np.asarray(R_b, dtype=np.float64)
+    return float(np.degrees(np.linalg.norm(relative_rotvecs(Ra[None], Rb[None])[0])))
 
 
 def pose_error(T_est: ArrayLike, T_gt: ArrayLike) -> tuple[float, float]:
@@ -198,7 +194,6 @@ def interpolate_pose(T_a: ArrayLike, T_b: ArrayLike, alpha: float) -> F64:
         q = (np.sin((1 - alpha) * theta) * qa + np.sin(alpha * theta) * qb) / np.sin(theta)
     t = (1 - alpha) * A[:3, 3] + alpha * B[:3, 3]
     return make_pose(quaternion_to_matrix(q), t)
-
 
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
