@@ -57,18 +57,24 @@ def train_command(
     epochs: int = 50,
     batch_size: int = 25,
     lr: float = 1e-3,
-    lr_gamma: float = 0.9,
+    lr_gamma: Annotated[float, typer.Option(help="Per-epoch decay (schedule step).")] = 0.9,
+    schedule: Annotated[str, typer.Option(help="step (paper) | cosine (warm-up + cosine).")
+                        ] = "step",
+    warmup_steps: Annotated[int, typer.Option(help="Warm-up steps (schedule cosine).")] = 0,
     seed: int = 20,
     max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).")] = 0,
     every: Annotated[int, typer.Option(help="Use every n-th training frame.")] = 1,
     coordinate_scale: Annotated[float, typer.Option(help="Metres per network unit.")] = 1.0,
     center: Annotated[str, typer.Option(help="Scene centre: public | mean.")] = "public",
     rectifier: Annotated[str, typer.Option(help="patchwork | none.")] = "patchwork",
+    augment_copies: Annotated[int, typer.Option(
+        help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.")] = 0,
     device: str = "cpu",
 ) -> None:
     """Train LEADER on the training split of a dataset (paper defaults)."""
     from dataclasses import replace
 
+    from leader.data.augment import AugmentConfig
     from leader.data.learning import preprocess_config_for
     from leader.data.specs import load_spec
     from leader.train import TrainConfig
@@ -76,11 +82,13 @@ def train_command(
 
     spec = load_spec(dataset)
     config = TrainConfig(preset=preset, loss=loss, epochs=epochs, batch_size=batch_size, lr=lr,
-                         lr_gamma=lr_gamma, seed=seed, coordinate_scale=coordinate_scale,
-                         device=device, max_steps=max_steps)
+                         lr_gamma=lr_gamma, schedule=schedule, warmup_steps=warmup_steps,
+                         seed=seed, coordinate_scale=coordinate_scale, device=device,
+                         max_steps=max_steps)
     pre = replace(preprocess_config_for(spec), rectifier=rectifier)
-    result = train_on_dataset(spec, root, out, config, DataConfig(every=every,
-                                                                   center_mode=center), pre)
+    data = DataConfig(every=every, center_mode=center,
+                      augment=AugmentConfig(copies=augment_copies))
+    result = train_on_dataset(spec, root, out, config, data, pre)
     console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
                   f"checkpoint: {result.checkpoint}")
 
@@ -98,12 +106,15 @@ def eval_command(
     solver: Annotated[str, typer.Option(help="sc2pcr | ransac.")] = "sc2pcr",
     yaw: Annotated[str, typer.Option(help="Turn scans: none | random | <degrees>.")] = "none",
     seed: int = 0,
+    phase_passes: Annotated[int, typer.Option(
+        help="Encode each scan at K sub-grid phase offsets and solve once on the pooled "
+             "correspondences (K x the network time).")] = 1,
 ) -> None:
     """Relocalize every frame of a split and report the pose errors."""
     from leader.data.specs import load_spec
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
 
-    config = EvalConfig(split, every, limit, solver, yaw, seed)
+    config = EvalConfig(split, every, limit, solver, yaw, seed, phase_passes)
     report = evaluate_checkpoint(checkpoint, load_spec(dataset), root, out, config)
     print_report(report.per_sequence | {"all": report.overall})
 
@@ -114,7 +125,7 @@ def demo(
         "runs/demo"),
     preset: Annotated[str, typer.Option(help="Synthetic dataset preset.")] = "nclt-tiny",
     seed: int = 0,
-    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.")] = 30,
+    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.")] = 50,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from leader.config import to_dict
+from leader.data.augment import AugmentConfig
 from leader.data.specs import load_spec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
@@ -29,13 +30,23 @@ YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
 class DemoConfig:
     dataset_preset: str = "nclt-tiny"
     seed: int = 0
-    # Measured on nclt-tiny (BENCHMARKS.md): lr 1e-3 with a slow decay beats 3e-3 and 1e-2;
-    # TRR beats the mean Euclidean loss; the loss still falls after 30 epochs.
+    # Measured on nclt-tiny (BENCHMARKS.md, "Learning"): a cosine decay to ~0 from lr 3e-3
+    # after a short warm-up; the error still falls at 60 epochs, but 50 leave a margin in the
+    # 15-minute budget (60 took 895 s in all on seed 1).
     train: TrainConfig = field(default_factory=lambda: TrainConfig(
-        preset="tiny", epochs=30, batch_size=4, lr=1e-3, lr_gamma=0.97, seed=20,
-        coordinate_scale=20.0))
+        preset="tiny", epochs=50, batch_size=4, lr=3e-3, schedule="cosine", warmup_steps=50,
+        seed=20, coordinate_scale=20.0))
+    # Moved copies of the training scans make a fitted network generalise to frames driven
+    # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
+    # they cost more passes over each recorded scan than they buy (1.33 m against 0.93 m
+    # median with 3 copies and 15 epochs): off in the demo, ``leader train --augment-copies``.
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
     center_mode: str = "mean"
     every_test: int = 1
+    # Encoder passes per scan at test time, turned by 0, 1/K, .. of the 5.625 deg stride and
+    # pooled (InferenceConfig.phase_passes): measured on seed 0, K = 4 cuts the median error
+    # from 1.21 m to 0.93 m for 3x the inference time (BENCHMARKS.md).
+    phase_passes: int = 4
 
 
 def _generate(cfg: DemoConfig, root: Path) -> dict[str, int]:
@@ -62,7 +73,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     from leader.data.sequence import split_frames
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
     from leader.eval.yaw import yaw_study
-    from leader.relocalizer import Relocalizer
+    from leader.relocalizer import InferenceConfig, Relocalizer
     from leader.train.workflow import DataConfig, train_on_dataset
 
     out = Path(out_dir)
@@ -71,19 +82,22 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     sequences = _generate(cfg, root)
     spec = load_spec("synthetic-nclt")
     t1 = time.perf_counter()
-    result = train_on_dataset(spec, root, out / "train", cfg.train,
-                              DataConfig(center_mode=cfg.center_mode), progress=progress)
+    data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment)
+    result = train_on_dataset(spec, root, out / "train", cfg.train, data, progress=progress)
     t2 = time.perf_counter()
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
-                                 EvalConfig(every=cfg.every_test), progress)
+                                 EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes),
+                                 progress)
     turned = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval_random_yaw",
-                                 EvalConfig(every=cfg.every_test, yaw="random"), progress)
+                                 EvalConfig(every=cfg.every_test, yaw="random",
+                                            phase_passes=cfg.phase_passes), progress)
     t3 = time.perf_counter()
     frame = split_frames(spec, root, "test")[0]
     scan = spec.read_scan(frame.path)
     xyzi = np.column_stack([scan.points, scan.intensity]).astype(np.float64)
-    yaw_rows = yaw_study(Relocalizer.from_checkpoint(result.checkpoint), xyzi, YAW_ANGLES_DEG,
-                         frame.pose_44)
+    reloc = Relocalizer.from_checkpoint(
+        result.checkpoint, inference=InferenceConfig(phase_passes=cfg.phase_passes))
+    yaw_rows = yaw_study(reloc, xyzi, YAW_ANGLES_DEG, frame.pose_44)
     summary = {
         "config": to_dict(cfg), "sequences": sequences,
         "train": {"steps": result.steps, "first_loss": result.losses[0],
@@ -98,6 +112,40 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     return summary
 
 
+@dataclass(frozen=True)
+class Check:
+    name: str
+    target: str
+    measured: str
+    met: bool
+
+
+def acceptance(s: dict) -> list[Check]:
+    """The demo's acceptance checks, read from its summary (``report.json``)."""
+    ev, turned = s["eval"]["overall"], s["eval_random_yaw"]["overall"]
+    dm = abs(turned["mean_translation_m"] / ev["mean_translation_m"] - 1)
+    dr = abs(turned["mean_rotation_deg"] / ev["mean_rotation_deg"] - 1)
+    yaw_m = max(r["pose_translation_change_m"] for r in s["yaw_study"])
+    yaw_deg = max(r["pose_rotation_change_deg"] for r in s["yaw_study"])
+    residual = s["eval"]["median_selected_residual_m"]
+    total = s["seconds"]["total"]
+    return [
+        Check("wall time, all steps", "<= 900 s", f"{total:.0f} s", total <= 900),
+        Check("median position error", "<= 0.5 m", f"{ev['median_translation_m']:.3f} m",
+              ev["median_translation_m"] <= 0.5),
+        Check("mean orientation error", "<= 2 deg", f"{ev['mean_rotation_deg']:.2f} deg",
+              ev["mean_rotation_deg"] <= 2.0),
+        Check("frames under 0.5 m", ">= 50 %", f"{100 * ev['within_m']['0.5']:.1f} %",
+              ev["within_m"]["0.5"] >= 0.5),
+        Check("random yaw: change of the mean errors", "<= 10 %",
+              f"{100 * dm:.1f} % / {100 * dr:.1f} %", max(dm, dr) <= 0.1),
+        Check("yaw study: largest pose change", "<= 0.25 m / 0.5 deg",
+              f"{yaw_m:.2e} m / {yaw_deg:.2e} deg", yaw_m <= 0.25 and yaw_deg <= 0.5),
+        Check("median residual of the selected half", "<= 1 m", f"{residual:.2f} m",
+              bool(residual <= 1.0)),
+    ]
+
+
 def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
     secs = s["seconds"]
     lines = [
@@ -110,16 +158,25 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         f"{secs['evaluate']:.0f} s.", "",
         "## Relocalization on the test runs", "",
         *_metrics_rows(normal.per_sequence | {"all": normal.overall}), "",
+        "Median scene-coordinate residual of the selected (reliable) half, median over "
+        f"frames: {normal.median_selected_residual_m:.2f} m.", "",
         "## The same scans, each turned by a random yaw", "",
         *_metrics_rows(turned.per_sequence | {"all": turned.overall}), "",
         "## Yaw study on one test scan", "",
-        "Turns by multiples of 5.625 deg (16 azimuth bins, the encoder stride) are exact "
-        "symmetries; other angles re-grid the voxels and are measured here.", "",
+        "The scan is phase-aligned before voxelization (its canonical azimuth is turned onto "
+        "the 5.625 deg encoder grid), so every turn, on or off the grid, should be an exact "
+        "symmetry of the pose; measured here against the exactly rotated pose.", "",
         "| yaw deg | pose change m | pose change deg | residual median m | p90 m | "
-        "un-turned median m |", "| ---: | ---: | ---: | ---: | ---: | ---: |",
+        "un-turned median m | selected half median m |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         *[f"| {r.angle_deg:g} | {r.pose_translation_change_m:.2e} | "
           f"{r.pose_rotation_change_deg:.2e} | {r.residual_median_m:.3f} | "
-          f"{r.residual_p90_m:.3f} | {r.base_residual_median_m:.3f} |" for r in yaw_rows], "",
+          f"{r.residual_p90_m:.3f} | {r.base_residual_median_m:.3f} | "
+          f"{r.selected_residual_median_m:.3f} |" for r in yaw_rows], "",
+        "## Acceptance (issue 7)", "",
+        "| check | target | measured | met |", "| --- | ---: | ---: | :---: |",
+        *[f"| {c.name} | {c.target} | {c.measured} | {'yes' if c.met else 'no'} |"
+          for c in acceptance(s)], "",
         "Figures: " + ", ".join(f"`{p.relative_to(out)}`" for p in
                                 sorted(out.glob("**/*.png"))), "",
     ]

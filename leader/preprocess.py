@@ -11,7 +11,8 @@ into a sensor pose: ``T_final = T* @ inv(T_plane)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,8 +20,9 @@ from numpy.typing import ArrayLike, NDArray
 from leader.config import ProjectionConfig
 from leader.errors import ConfigError, GeometryError
 from leader.geometry.cylindrical import project, range_filter
+from leader.geometry.phase import align_phase
 from leader.geometry.rectify import RECTIFIERS, Rectification, RectifyConfig, make_rectifier
-from leader.geometry.se3 import invert
+from leader.geometry.se3 import invert, make_pose, rot_z
 from leader.geometry.voxelize import REDUCE_MODES, VoxelGrid, voxelize
 
 F64 = NDArray[np.float64]
@@ -35,6 +37,11 @@ class PreprocessConfig:
     rectifier: str = "patchwork"  # or "none"
     reduce: str = "nearest"  # or "mean"
     intensity_scale: float = 1.0 / 255.0  # NCLT stores uint8 intensities
+    # Turn each rectified scan so its canonical azimuth lies on a multiple of ``phase_bins``
+    # azimuth bins (leader.geometry.phase): with phase_bins a multiple of the encoder stride,
+    # the whole pipeline is exactly yaw-equivariant for every angle, not only on the grid.
+    phase_align: bool = True
+    phase_bins: int = 16
 
     def __post_init__(self) -> None:
         if isinstance(self.projection, dict):  # from_dict(to_dict(config)) round trip
@@ -47,6 +54,14 @@ class PreprocessConfig:
             raise ConfigError(f"reduce: expected one of {REDUCE_MODES}, got {self.reduce!r}")
         if not (np.isfinite(self.intensity_scale) and self.intensity_scale >= 0):
             raise ConfigError(f"intensity_scale: expected >= 0, got {self.intensity_scale}")
+        if self.phase_bins < 1 or self.projection.azimuth_bins % self.phase_bins:
+            raise ConfigError(f"phase_bins: expected a divisor of projection.azimuth_bins="
+                              f"{self.projection.azimuth_bins}, got {self.phase_bins}")
+
+    @property
+    def phase_step_rad(self) -> float:
+        """Angle of ``phase_bins`` azimuth bins."""
+        return 2.0 * np.pi * self.phase_bins / self.projection.azimuth_bins
 
 
 @dataclass(frozen=True)
@@ -87,8 +102,13 @@ def filter_range(xyz_n3: F64, projection: ProjectionConfig) -> NDArray[np.bool_]
 
 
 def rectify_scan(xyz_n3: F64, intensity_n: F64, config: PreprocessConfig) -> Rectification:
-    """Ground rectification with the configured rectifier (intensities already scaled)."""
-    return make_rectifier(config.rectifier, config.rectify)(xyz_n3, intensity_n)
+    """Ground rectification with the configured rectifier (intensities already scaled), then
+    the azimuth phase alignment, folded into ``T_plane_44`` (see ``leader.geometry.phase``)."""
+    rect = make_rectifier(config.rectifier, config.rectify)(xyz_n3, intensity_n)
+    if not config.phase_align or rect.points_rect_n3.shape[0] == 0:
+        return rect
+    points_n3, turn_44 = align_phase(rect.points_rect_n3, config.phase_step_rad)
+    return replace(rect, points_rect_n3=points_n3, T_plane_44=turn_44 @ rect.T_plane_44)
 
 
 def voxelize_scan(
@@ -110,22 +130,40 @@ def scan_features(grid: VoxelGrid, intensity_n: F64) -> NDArray[np.float32]:
 
 def preprocess_scan(points_xyzi_n4: ArrayLike, config: PreprocessConfig) -> PreprocessedScan:
     """Raw scan (N, 4) -> voxels, features and rectified points (see module docstring)."""
+    return preprocess_turns(points_xyzi_n4, config, (0.0,))[0]
+
+
+def preprocess_turns(points_xyzi_n4: ArrayLike, config: PreprocessConfig,
+                     turns_rad: Sequence[float]) -> list[PreprocessedScan]:
+    """:func:`preprocess_scan` of the rectified scan turned about z by each angle.
+
+    Rectification (and phase alignment) runs once; each turn re-projects and re-voxelizes, and
+    its ``T_plane_44`` includes the turn. Test-time phase passes use sub-grid turns.
+    """
     xyz_n3, intensity_n = check_scan(points_xyzi_n4)
     keep = filter_range(xyz_n3, config.projection)
     xyz_n3, intensity_n = xyz_n3[keep], intensity_n[keep] * config.intensity_scale
     rect = rectify_scan(xyz_n3, intensity_n, config)
-    proj_n3 = project(rect.points_rect_n3, config.projection.scale)
-    grid = voxelize_scan(proj_n3, intensity_n, rect.points_rect_n3, config)
-    return PreprocessedScan(
-        coords_m3=grid.coords_m3,
-        features_m3=scan_features(grid, intensity_n),
-        points_m3=np.asarray(grid.gather(rect.points_rect_n3), dtype=np.float64),
-        T_plane_44=rect.T_plane_44,
-        rectified=rect.ok,
-        n_input=int(keep.shape[0]),
-        n_in_range=int(keep.sum()),
-        n_ground=rect.n_ground,
-    )
+    scans = []
+    for angle in turns_rad:
+        points_n3, T_plane_44 = rect.points_rect_n3, rect.T_plane_44
+        if angle:
+            R_33 = rot_z(float(angle))
+            points_n3 = points_n3 @ np.ascontiguousarray(R_33.T)
+            T_plane_44 = make_pose(R_33, np.zeros(3)) @ T_plane_44
+        grid = voxelize_scan(project(points_n3, config.projection.scale), intensity_n,
+                             points_n3, config)
+        scans.append(PreprocessedScan(
+            coords_m3=grid.coords_m3,
+            features_m3=scan_features(grid, intensity_n),
+            points_m3=np.asarray(grid.gather(points_n3), dtype=np.float64),
+            T_plane_44=T_plane_44,
+            rectified=rect.ok,
+            n_input=int(keep.shape[0]),
+            n_in_range=int(keep.sum()),
+            n_ground=rect.n_ground,
+        ))
+    return scans
 
 
 def _check_pose(T_44: ArrayLike, name: str) -> F64:

@@ -20,11 +20,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from leader.checkpoint import load_checkpoint
 from leader.config import ProjectionConfig
+from leader.errors import ConfigError
 from leader.geometry.cylindrical import unproject
+from leader.geometry.se3 import rot_z
 from leader.geometry.voxelize import voxel_centres
 from leader.model.network import LeaderNet, NetworkOutput
 from leader.pose import RansacParams, SC2PCRParams, compensate_pose, select_reliable, solve_pose
-from leader.preprocess import PreprocessConfig, PreprocessedScan, preprocess_scan
+from leader.preprocess import PreprocessConfig, PreprocessedScan, preprocess_turns
+from leader.runtime import tune_cpu_allocator
 
 F64 = NDArray[np.float64]
 
@@ -37,6 +40,13 @@ class InferenceConfig:
     solver_params: SC2PCRParams | RansacParams | None = None
     select_ratio: float = 0.5
     min_points: int = 50
+    # Test-time phase passes: encode the scan turned by j / K of the alignment grid step
+    # (j = 0..K-1) and solve once on the pooled correspondences (K times the network cost).
+    phase_passes: int = 1
+
+    def __post_init__(self) -> None:
+        if self.phase_passes < 1:
+            raise ConfigError(f"phase_passes: expected >= 1, got {self.phase_passes}")
 
 
 @dataclass
@@ -82,12 +92,17 @@ def regress(model: LeaderNet, scan: PreprocessedScan) -> NetworkOutput:
         return model(x)
 
 
+def _pooled(parts: list[np.ndarray]) -> np.ndarray:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
 class Relocalizer:
     """A trained LeaderNet plus the preprocessing and solver it is used with."""
 
     def __init__(self, model: LeaderNet, scene_center: ArrayLike = (0.0, 0.0, 0.0),
                  preprocess: PreprocessConfig | None = None,
                  inference: InferenceConfig | None = None) -> None:
+        tune_cpu_allocator()
         self.model = model.eval()
         self.scene_center = np.asarray(scene_center, dtype=np.float64).reshape(3)
         self.preprocess = preprocess or PreprocessConfig(projection=model.config.projection)
@@ -109,17 +124,17 @@ class Relocalizer:
     def predict(self, points_xyzi: ArrayLike) -> Prediction:
         """Relocalize one scan of (N, 4) points x, y, z, intensity in the sensor frame."""
         timer = _Timer()
-        with timer("preprocess"):  # range filter -> rectify -> project -> voxelize
-            scan = preprocess_scan(points_xyzi, self.preprocess)
+        passes = self.inference.phase_passes
+        turns = [j * self.preprocess.phase_step_rad / passes for j in range(passes)]
+        with timer("preprocess"):  # range filter -> rectify (+ align) -> project -> voxelize
+            scans = preprocess_turns(points_xyzi, self.preprocess, turns)
         with timer("network"):  # encode -> regress
-            out = regress(self.model, scan)
-        with timer("select"):  # eq. inv_proj, then eq. selection
-            coords_m3 = out.coords_m4[:, 1:].cpu().numpy()
-            local_m3 = recover_local_points(coords_m3, out.stride, self.preprocess.projection)
-            world_m3 = out.xyz_m3.double().cpu().numpy() + self.scene_center
-            u_m = out.u_m.float().cpu().numpy()
+            outs = [regress(self.model, s) for s in scans]
+        with timer("select"):  # eq. inv_proj (in the frame of pass 0), then eq. selection
+            coords_m3, local_m3, world_m3, u_m = self._correspondences(outs, turns)
             selected = select_reliable(u_m, self.inference.select_ratio,
                                        self.inference.min_points)
+        scan = scans[0]
         with timer("solve"):  # eq. ransac, then eq. pose_comp
             T_star = solve_pose(local_m3[selected], world_m3[selected], self.inference.solver,
                                 reliability=u_m[selected], params=self.inference.solver_params)
@@ -127,3 +142,18 @@ class Relocalizer:
         timer.ms["total"] = sum(timer.ms.values())
         return Prediction(pose, T_star, scan.T_plane_44, scan.rectified, coords_m3, local_m3,
                           world_m3, u_m, selected, timer.ms)
+
+    def _correspondences(self, outs: list[NetworkOutput], turns: list[float]
+                         ) -> tuple[NDArray[np.int64], F64, F64, NDArray[np.float32]]:
+        """Voxel coordinates, local points (frame of pass 0), world points and u of all passes."""
+        coords, local, world, u = [], [], [], []
+        for out, angle in zip(outs, turns, strict=True):
+            c_m3 = out.coords_m4[:, 1:].cpu().numpy()
+            p_m3 = recover_local_points(c_m3, out.stride, self.preprocess.projection)
+            if angle:  # undo the pass's turn: back into the frame of pass 0
+                p_m3 = p_m3 @ np.ascontiguousarray(rot_z(-angle).T)
+            coords.append(c_m3)
+            local.append(p_m3)
+            world.append(out.xyz_m3.double().cpu().numpy() + self.scene_center)
+            u.append(out.u_m.float().cpu().numpy())
+        return _pooled(coords), _pooled(local), _pooled(world), _pooled(u)

@@ -9,6 +9,7 @@ from leader.loss import trr_loss
 from leader.model import LeaderNet, make_config
 from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
 from leader.relocalizer import recover_local_points, regress
+from leader.train.schedule import make_schedule
 
 
 def scan_targets(model: LeaderNet, scan, T_gt_44, center_3):
@@ -21,7 +22,8 @@ def scan_targets(model: LeaderNet, scan, T_gt_44, center_3):
 
 def overfit_tiny(scans_xyzi, poses_44, preprocess: PreprocessConfig, steps: int = 150,
                  seed: int = 0, lr: float = 3e-3):
-    """Train a tiny net with TRR on the given scans; returns (model, center, losses)."""
+    """Train a tiny net with TRR (warm-up + cosine) on the given scans; returns (model, center,
+    losses)."""
     torch.manual_seed(seed)
     model = LeaderNet(make_config("tiny", coordinate_scale=10.0))
     center = np.mean([T[:3, 3] for T in poses_44], axis=0)
@@ -29,6 +31,8 @@ def overfit_tiny(scans_xyzi, poses_44, preprocess: PreprocessConfig, steps: int 
     targets = [torch.from_numpy(scan_targets(model, p, T, center)).float()
                for p, T in zip(pre, poses_44, strict=True)]
     opt = torch.optim.Adam(model.parameters(), lr=lr)
+    sched = make_schedule("cosine", opt, gamma=1.0, total_steps=steps,
+                          warmup_steps=steps // 10, final_ratio=0.0).scheduler
     losses = []
     model.train()
     for _ in range(steps):
@@ -40,5 +44,6 @@ def overfit_tiny(scans_xyzi, poses_44, preprocess: PreprocessConfig, steps: int 
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sched.step()
         losses.append(float(loss.detach()))
     return model.eval(), center, losses

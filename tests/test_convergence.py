@@ -1,56 +1,169 @@
-"""End to end on generated files: synthetic NCLT-layout data -> training -> relocalization.
+"""End to end on generated files: synthetic NCLT-layout data -> training -> relocalization of
+held-out frames, against a baseline that ignores the scan, with two controls.
 
-The tiny network, trained for 150 steps on 24 frames of the nclt-tiny preset, must relocalize
-those frames to metres, where a network trained for one epoch is off by tens of metres or fails.
-Measured spread of the trained result (training seeds 20 and 21, two noise realizations of the
-data): mean 1.7-3.2 m and 3.2-6.6 deg, so the bounds are 4 m and 8 deg.
+The tiny network trains with the demo recipe, plus 3 moved copies of each scan, on FRAMES
+consecutive frames (a ~20 m stretch) of the training run 2030-01-15 of `nclt-tiny` and
+relocalizes the frames of the TEST run 2030-07-15 that pass along that stretch (there and back
+after its U-turn): another visit of the city (cars moved, another season), the opposite heading
+on the way there, lateral offsets of 0.7-1.4 m from the training drive, other sensor noise.
+Those frames are never trained on.
+
+Baseline that ignores the scan: every frame gets the training pose closest to the mean
+training position. Controls that the bounds must reject: the same pipeline after one epoch,
+and the trained model fed one fixed training scan whatever the frame.
+
+Bounds, from a measured spread: see MEASURED below.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from leader.data.augment import AugmentConfig
+from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
+from leader.data.sequence import sequence_frames
 from leader.data.specs import load_spec
-from leader.eval.workflow import EvalConfig, evaluate_checkpoint
-from leader.train import TrainConfig
-from leader.train.workflow import DataConfig, train_on_dataset
+from leader.demo import DemoConfig
+from leader.eval.evaluate import evaluate
+from leader.eval.metrics import PoseMetrics, compute_metrics
+from leader.geometry.se3 import pose_error
+from leader.relocalizer import Relocalizer
+from leader.train import train
 
 pytestmark = pytest.mark.slow
 
+FRAMES, FIRST = 16, 44  # the test run revisits frames 35-71 of the training run
+STEPS = 300
+TRAIN_RUN, HELD_OUT_RUN = "2030-01-15", "2030-07-15"
+MAX_OFFSET_M = 2.5  # held out: test frames this close to an interior training frame
+# Without copies the network fits its 16 scans to 0.05 m but misses the held-out frames by
+# 1.15-1.46 m (seeds 20-22); with them, by ~0.5 m (BENCHMARKS.md, "Learning").
+AUGMENT = AugmentConfig(copies=3)
+SEEDS = (20, 21, 22)  # the test trains with the first; benchmarks/measure_convergence.py runs all
+# Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-16),
+# on the 28 held-out frames, mean position m / mean rotation deg:
+MEASURED = {  # seed: trained, one-epoch control, fed-a-fixed-scan control
+    20: ((0.549, 1.07), (16.78, 138.3), (10.03, 90.0)),
+    21: ((0.579, 1.31), (10.97, 130.1), (10.15, 90.2)),
+    22: ((0.820, 1.45), (7.01, 116.5), (9.90, 90.0)),
+}
+MEASURED_BASELINE = (5.00, 89.9)  # the same for every seed
+# 1.5x the worst seed's position error, 1.7x its rotation error; the controls and the baseline
+# are 5x or more beyond these.
+MAX_MEAN_M, MAX_MEAN_DEG = 1.25, 2.5
+BASELINE_FRACTION = 0.3  # and at most this fraction of the baseline's mean position error
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+
+def meets_bounds(m: PoseMetrics, baseline: PoseMetrics) -> bool:
+    return (m.failures == 0 and m.mean_translation_m < MAX_MEAN_M
+            and m.mean_rotation_deg < MAX_MEAN_DEG
+            and m.mean_translation_m < BASELINE_FRACTION * baseline.mean_translation_m)
+
+
+class _IgnoresInput(Relocalizer):
+    """Control: relocalizes every scan as if it were ``fixed`` (the output ignores the input)."""
+
+    def __init__(self, reloc: Relocalizer, fixed: np.ndarray) -> None:
+        super().__init__(reloc.model, reloc.scene_center, reloc.preprocess, reloc.inference)
+        self.fixed = fixed
+
+    def predict(self, points_xyzi):
+        return super().predict(self.fixed)
+
+
+@dataclass
+class SeedRun:
+    """Everything one training seed produces: the data, the trained model and the control."""
+
+    spec: object
+    train_frames: list
+    held_out: list
+    trained: Relocalizer
+    one_epoch: Relocalizer
+
+
+def run_seed(root: Path, seed: int) -> SeedRun:
+    """Generate the data into ``root`` (once), train STEPS steps and one epoch with ``seed``."""
     from synth.generate import generate, make_config
 
-    root = tmp_path_factory.mktemp("nclt_tiny")
-    generate(make_config("nclt-tiny", 0, max_frames=12), root, progress=False)
+    data = root / "data"
+    generate(make_config("nclt-tiny", 0), data, progress=False)
     spec = load_spec("synthetic-nclt")
+    pre = preprocess_config_for(spec)
+    train_frames = sequence_frames(spec, data, TRAIN_RUN)[FIRST:FIRST + FRAMES]
+    held_out = along_stretch(train_frames, sequence_frames(spec, data, HELD_OUT_RUN))
+    poses = np.stack([f.pose_44 for f in train_frames])
+    center = scene_center(poses, pre.projection.max_range, "mean")
+    samples = prepare_samples(train_frames, spec, pre, center, 16, progress=False,
+                              augment=AUGMENT)
+    cfg = DemoConfig().train
 
-    def run(epochs: int):
-        cfg = TrainConfig(preset="tiny", epochs=epochs, batch_size=4, lr=1e-3, lr_gamma=1.0,
-                          coordinate_scale=20.0, seed=20)
-        out = tmp_path_factory.mktemp(f"run{epochs}")
-        return train_on_dataset(spec, root, out, cfg, DataConfig(center_mode="mean"),
-                                progress=False)
+    def trained(epochs: int) -> Relocalizer:
+        run = replace(cfg, epochs=epochs, max_steps=0, seed=seed)
+        out = root / f"run{epochs}_{seed}"
+        return Relocalizer(train(run, samples, pre, center, out, progress=False).model,
+                           center, pre)
 
-    return spec, root, run(25), run(1)
-
-
-def test_loss_falls(trained):
-    _, _, result, _ = trained
-    assert result.steps == 150
-    assert np.mean(result.losses[-6:]) < 0.3 * np.mean(result.losses[:6])
+    steps_per_epoch = -(-len(samples) // cfg.batch_size)
+    return SeedRun(spec, train_frames, held_out, trained(STEPS // steps_per_epoch), trained(1))
 
 
-def test_trained_network_relocalizes_its_frames(trained):
-    spec, root, result, barely = trained
-    report = evaluate_checkpoint(result.checkpoint, spec, root, None,
-                                 EvalConfig(split="train"), progress=False)
-    assert report.overall.frames == 24 and report.overall.failures == 0
-    assert report.overall.mean_translation_m < 4.0, report.overall
-    assert report.overall.mean_rotation_deg < 8.0, report.overall
-    # Control: after one epoch the same pipeline is far off (or fails on some frames).
-    early = evaluate_checkpoint(barely.checkpoint, spec, root, None, EvalConfig(split="train"),
-                                progress=False)
-    assert early.overall.failures > 0 or early.overall.mean_translation_m > 10.0, early.overall
+def along_stretch(train_frames: list, frames: list) -> list:
+    """The ``frames`` within MAX_OFFSET_M of a training frame that is not an end of the stretch."""
+    train_n2 = np.array([f.pose_44[:2, 3] for f in train_frames])
+    kept = []
+    for f in frames:
+        d = np.linalg.norm(train_n2 - f.pose_44[:2, 3], axis=1)
+        if 0 < d.argmin() < len(train_frames) - 1 and d.min() < MAX_OFFSET_M:
+            kept.append(f)
+    return kept
+
+
+def baseline(train_frames, held_out) -> PoseMetrics:
+    """Every held-out frame gets the training pose closest to the mean training position."""
+    mean = np.mean([f.pose_44[:3, 3] for f in train_frames], axis=0)
+    fixed = min(train_frames, key=lambda f: np.linalg.norm(f.pose_44[:3, 3] - mean)).pose_44
+    errors = [pose_error(fixed, f.pose_44) for f in held_out]
+    return compute_metrics([e[0] for e in errors], [e[1] for e in errors])
+
+
+def ignoring_input(run: SeedRun) -> Relocalizer:
+    """Control: the trained model fed the first training scan, whatever the frame."""
+    first = run.spec.read_scan(run.train_frames[0].path)
+    return _IgnoresInput(run.trained, np.column_stack([first.points, first.intensity]))
+
+
+def held_out_metrics(reloc: Relocalizer, run: SeedRun) -> PoseMetrics:
+    return evaluate(reloc, run.spec, run.held_out, progress=False).overall
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory) -> SeedRun:
+    return run_seed(tmp_path_factory.mktemp("convergence"), SEEDS[0])
+
+
+def test_trained_network_relocalizes_held_out_frames(setup):
+    base = baseline(setup.train_frames, setup.held_out)
+    m = held_out_metrics(setup.trained, setup)
+    print("held out:", m, "baseline:", base)
+    assert m.frames == len(setup.held_out) >= 20
+    assert meets_bounds(m, base), (m, base)
+
+
+def test_controls_fail_the_same_bounds(setup):
+    base = baseline(setup.train_frames, setup.held_out)
+    early = held_out_metrics(setup.one_epoch, setup)
+    assert not meets_bounds(early, base), early
+    ignoring = held_out_metrics(ignoring_input(setup), setup)
+    assert not meets_bounds(ignoring, base), ignoring
+
+
+def test_bounds_sit_between_the_measured_seeds_and_controls():
+    for trained, *controls in MEASURED.values():
+        assert trained[0] < MAX_MEAN_M and trained[1] < MAX_MEAN_DEG
+        assert trained[0] < BASELINE_FRACTION * MEASURED_BASELINE[0]
+        assert all(c[0] > 2 * MAX_MEAN_M for c in controls)

@@ -14,7 +14,7 @@ from leader.data.sequence import sequence_frames
 from leader.data.specs import load_spec
 from leader.errors import PoseError
 from leader.eval import compute_metrics, evaluate
-from leader.geometry.se3 import make_pose, rot_z
+from leader.geometry.se3 import make_pose, rot_z, transform
 from tests import scenes
 
 
@@ -29,7 +29,8 @@ def test_metrics_by_hand():
 
 
 class _KnownOffset:
-    """Returns the ground-truth pose moved by 0.1 m, and fails on one scan."""
+    """Returns the ground-truth pose moved by 0.1 m, and scene coordinates 0.3 m off where the
+    ground truth puts their (identity-rectified) voxels on the selected half; fails on one."""
 
     def __init__(self, poses_by_x):
         self.poses = poses_by_x
@@ -40,7 +41,13 @@ class _KnownOffset:
             raise PoseError("no support")
         pose = self.poses[key].copy()
         pose[0, 3] += 0.1
-        return SimpleNamespace(pose=pose, timings_ms={"total": 1.0})
+        local_k3 = np.array([[1.0, 0, 0], [0, 2, 0], [0, 0, 3], [4, 4, 0]])
+        scene_k3 = transform(self.poses[key], local_k3)
+        scene_k3[:2, 1] += 0.3  # the selected half
+        scene_k3[2:, 1] += 5.0  # the rest, left out of the residual
+        return SimpleNamespace(pose=pose, timings_ms={"total": 1.0}, T_plane=np.eye(4),
+                               local_points=local_k3, scene_coords=scene_k3,
+                               selected=np.array([True, True, False, False]))
 
 
 @pytest.fixture
@@ -70,4 +77,6 @@ def test_evaluate_writes_errors_summary_and_plots(dataset, tmp_path):
     assert (tmp_path / "out" / "errors.csv").read_text().count("\n") == 5
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["overall"]["mean_translation_m"] == pytest.approx(0.1)
+    assert summary["median_selected_residual_m"] == pytest.approx(0.3)
+    assert np.isnan(report.frames[2].selected_residual_m)
     assert (tmp_path / "out" / f"trajectory_{seq}.png").stat().st_size > 1000

@@ -12,7 +12,14 @@ from test_geometry_scans import synthetic_scan
 from leader.config import ProjectionConfig, from_dict, to_dict
 from leader.errors import ConfigError, GeometryError
 from leader.geometry.cylindrical import project
-from leader.geometry.se3 import axis_angle_to_matrix, invert, pose_from_xyzrpy, rot_z, transform
+from leader.geometry.se3 import (
+    axis_angle_to_matrix,
+    invert,
+    make_pose,
+    pose_from_xyzrpy,
+    rot_z,
+    transform,
+)
 from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
 
 L = ProjectionConfig().azimuth_bins
@@ -79,7 +86,7 @@ def test_features_are_yaw_invariant_exactly_without_rectification() -> None:
     """Yaw by whole bins: azimuth indices shift cyclically, features stay. A point within float
     rounding (~1e-13 m) of a voxel boundary could in principle switch voxel; with these fixed
     seeds none does, so the comparison is exact."""
-    config = PreprocessConfig(rectifier="none")
+    config = PreprocessConfig(rectifier="none", phase_align=False)
     raw = _raw_scan(2, R_tilt=None)
     k = 317
     rotated = raw.copy()
@@ -94,7 +101,7 @@ def test_features_are_yaw_invariant_exactly_without_rectification() -> None:
 def test_features_are_yaw_invariant_with_rectification() -> None:
     """The same with Patchwork++ + RANSAC: the refit on all points makes T_plane equivariant up
     to rounding, so voxels and features match (for these fixed seeds, as above)."""
-    config = PreprocessConfig()
+    config = PreprocessConfig(phase_align=False)
     raw = _raw_scan(3)
     k = -200
     rotated = raw.copy()
@@ -106,6 +113,32 @@ def test_features_are_yaw_invariant_with_rectification() -> None:
     np.testing.assert_allclose(b.features_m3[ib], a.features_m3[ia], rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("angle_deg", [1.0, 2.8125, 33.3, -117.77])
+def test_phase_alignment_turns_any_yaw_into_a_grid_shift(angle_deg) -> None:
+    """With phase alignment (the default) a turn by ANY angle moves the voxels by a whole
+    number of 16-bin steps, features unchanged, and T_plane absorbs the rest of the turn."""
+    config = PreprocessConfig()
+    raw = _raw_scan(3)
+    theta = math.radians(angle_deg)
+    rotated = raw.copy()
+    rotated[:, :3] = raw[:, :3] @ rot_z(theta).T
+    a, b = preprocess_scan(raw, config), preprocess_scan(rotated, config)
+    assert a.coords_m3.shape == b.coords_m3.shape
+    # The rectified frames differ by a turn that is a whole number k of 16-bin steps.
+    turn_44 = b.T_plane_44 @ make_pose(rot_z(theta), np.zeros(3)) @ np.linalg.inv(a.T_plane_44)
+    k16 = math.atan2(turn_44[1, 0], turn_44[0, 0]) / (16 * 2 * math.pi / L)
+    assert abs(k16 - round(k16)) < 1e-9, k16
+    assert np.abs(turn_44[:3, 3]).max() < 1e-9
+    ia, ib = _shift_match(a, b, 16 * round(k16))
+    assert len(ia) == len(a.coords_m3)
+    np.testing.assert_allclose(b.features_m3[ib], a.features_m3[ia], rtol=1e-6, atol=1e-6)
+    # Control: without alignment the same turn re-grids the voxels.
+    plain = PreprocessConfig(phase_align=False)
+    c, d = preprocess_scan(raw, plain), preprocess_scan(rotated, plain)
+    best = max(len(_shift_match(c, d, j)[0]) for j in range(-L // 2, L // 2, 16))
+    assert best < 0.9 * len(c.coords_m3)
+
+
 def test_deterministic_and_fallback() -> None:
     config = PreprocessConfig()
     raw = _raw_scan(4)
@@ -113,8 +146,14 @@ def test_deterministic_and_fallback() -> None:
     for name in ("coords_m3", "features_m3", "points_m3", "T_plane_44"):
         assert np.array_equal(getattr(a, name), getattr(b, name))
     no_ground = preprocess_scan(_raw_scan(5, R_tilt=None, ground=False), config)
-    assert not no_ground.rectified and np.array_equal(no_ground.T_plane_44, np.eye(4))
-    assert no_ground.coords_m3.shape[0] > 0
+    assert not no_ground.rectified and no_ground.coords_m3.shape[0] > 0
+    # No plane: only the phase alignment's turn about z remains (identity without it).
+    T = no_ground.T_plane_44
+    assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3)) and np.allclose(T[2, :3], [0, 0, 1])
+    assert np.array_equal(T[:3, 3], np.zeros(3))
+    plain = preprocess_scan(_raw_scan(5, R_tilt=None, ground=False),
+                            PreprocessConfig(phase_align=False))
+    assert np.array_equal(plain.T_plane_44, np.eye(4))
 
 
 def test_mean_reduction() -> None:

@@ -4,32 +4,44 @@ pose, checkpoint round trip."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from leader.checkpoint import load_checkpoint, save_checkpoint
 from leader.errors import CheckpointError
-from leader.geometry.se3 import make_pose, pose_error, rot_z
+from leader.geometry.se3 import make_pose, pose_error, rot_x, rot_y, rot_z
 from leader.preprocess import PreprocessConfig
 from leader.relocalizer import Relocalizer
 from tests import scenes
 from tests.fitting import overfit_tiny
 
 BIN = 2 * math.pi / 1024
-T_GT = make_pose(rot_z(0.7), [35.0, -12.0, 1.5])
+# The sensor is tilted (2 deg roll, -3 deg pitch), so ground rectification and pose
+# compensation (eq. pose_comp) take part in every test below.
+TILT = rot_y(np.deg2rad(-3.0)) @ rot_x(np.deg2rad(2.0))
+T_GT = make_pose(rot_z(0.7), [35.0, -12.0, 1.5]) @ make_pose(TILT.T, np.zeros(3))
 
 
 def _scan(seed=3):
     # Columns turned by 0.37 of a column so that no ray lies exactly on an azimuth bin edge
     # (a point on an edge may fall on either side once rotated: voxelization is discontinuous).
-    return scenes.scan(seed=seed, columns=1000, azimuth_offset=0.37 * 2 * math.pi / 1000,
-                       max_range=50.0)
+    level = scenes.scan(seed=seed, columns=1000, azimuth_offset=0.37 * 2 * math.pi / 1000,
+                        max_range=50.0)
+    level[:, :3] = level[:, :3] @ TILT.T
+    return level
+
+
+def _turned(scan, theta):
+    out = scan.copy()
+    out[:, :3] = scan[:, :3] @ rot_z(theta).T
+    return out
 
 
 @pytest.fixture(scope="module")
 def fitted():
-    pre = PreprocessConfig(rectifier="none")
+    pre = PreprocessConfig()  # Patchwork++ rectification and phase alignment
     scan = _scan()
     model, center, losses = overfit_tiny([scan], [T_GT], pre, steps=100, lr=1e-2)
     return Relocalizer(model, center, pre), scan, losses
@@ -43,9 +55,11 @@ def test_training_reduces_loss(fitted):
 def test_predict_recovers_the_fitted_pose(fitted):
     reloc, scan, _ = fitted
     pred = reloc.predict(scan)
+    assert pred.rectified
     t_err, r_err = pose_error(pred.pose, T_GT)
-    # A tiny net overfit for 100 steps: decimetre-level scene coordinates, so a loose bound.
-    assert t_err < 1.0 and r_err < 3.0, (t_err, r_err)
+    # A tiny net overfit for 100 steps (warm-up + cosine): measured 0.017 m / 0.06 deg; the
+    # bounds leave room for other BLAS builds, far below the metres of a wrong fit.
+    assert t_err < 0.2 and r_err < 0.5, (t_err, r_err)
     assert pred.pose.dtype == np.float64 and pred.scene_coords.dtype == np.float64
     m = pred.voxel_coords.shape[0]
     assert pred.scene_coords.shape == (m, 3) and pred.reliability.shape == (m,)
@@ -58,9 +72,7 @@ def test_yaw_by_multiple_of_16_bins_rotates_pose_exactly(fitted, multiple):
     reloc, scan, _ = fitted
     theta = 16 * multiple * BIN
     R = rot_z(theta)
-    turned = scan.copy()
-    turned[:, :3] = scan[:, :3] @ R.T
-    base, moved = reloc.predict(scan), reloc.predict(turned)
+    base, moved = reloc.predict(scan), reloc.predict(_turned(scan, theta))
     expect = base.pose @ make_pose(R.T, np.zeros(3))
     # The solver iterates to a tolerance, so rounding differences end up around 1e-8.
     assert np.abs(moved.pose - expect).max() < 1e-6
@@ -75,6 +87,28 @@ def test_yaw_by_multiple_of_16_bins_rotates_pose_exactly(fitted, multiple):
     # depending on its position in the batch).
     ulp = np.spacing(np.float32(np.abs(base.scene_coords - reloc.scene_center).max()))
     assert diff <= 4 * ulp, (diff, ulp)
+
+
+@pytest.mark.parametrize("angle_deg", [1.0, 2.8125, 33.3, 187.77, -0.01])
+def test_any_yaw_rotates_pose_exactly_with_phase_alignment(fitted, angle_deg):
+    """Off the 16-bin grid too: alignment turns every yaw into a whole number of grid steps."""
+    reloc, scan, _ = fitted
+    theta = math.radians(angle_deg)
+    base, moved = reloc.predict(scan), reloc.predict(_turned(scan, theta))
+    dt, dr = pose_error(moved.pose, base.pose @ make_pose(rot_z(-theta), np.zeros(3)))
+    assert dt < 1e-6 and dr < 1e-5, (dt, dr)
+
+
+def test_without_phase_alignment_off_grid_turns_move_the_pose(fitted):
+    """Control: the same model on unaligned voxels; a 2.8125 deg turn re-grids them, and the
+    pose of the 100-step fit moves (measured 0.10 m / 0.61 deg)."""
+    reloc, scan, _ = fitted
+    plain = Relocalizer(reloc.model, reloc.scene_center,
+                        replace(reloc.preprocess, phase_align=False))
+    theta = math.radians(2.8125)
+    base, moved = plain.predict(scan), plain.predict(_turned(scan, theta))
+    dt, _ = pose_error(moved.pose, base.pose @ make_pose(rot_z(-theta), np.zeros(3)))
+    assert dt > 1e-3, dt
 
 
 def test_checkpoint_round_trip(fitted, tmp_path):
@@ -104,13 +138,12 @@ def test_bad_checkpoint_raises(tmp_path):
         load_checkpoint(tmp_path / "missing.pt")
 
 
-def test_yaw_study_exact_on_grid_and_measured_off_grid(fitted):
+def test_yaw_study_exact_on_and_off_grid(fitted):
     from leader.eval.yaw import yaw_study
 
     reloc, scan, _ = fitted
-    on_grid, quarter_turn, off_grid = yaw_study(reloc, scan, [5.625, 90.0, 1.0], T_GT)
-    for row in (on_grid, quarter_turn):
+    rows = yaw_study(reloc, scan, [5.625, 90.0, 1.0, 33.3], T_GT)
+    for row in rows:
         assert row.pose_translation_change_m < 1e-6 and row.pose_rotation_change_deg < 1e-4
         assert abs(row.residual_median_m - row.base_residual_median_m) < 1e-5
-    # Off the 16-bin grid the voxels are re-gridded: the change is measured, finite, non-zero.
-    assert np.isfinite(off_grid.residual_median_m) and off_grid.pose_translation_change_m > 0
+        assert row.residual_median_m < 0.5  # the fitted scan: decimetres

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from leader.errors import SparseError
 from leader.sparse import (
+    BatchedSpace,
     CoordinateSpace,
     SparseTensor,
     sparse_conv,
@@ -134,6 +135,58 @@ def test_cyclic_conv_commutes_with_azimuth_shift(shift, seed):
     lookup = {tuple(c): i for i, c in enumerate(y1.coords.tolist())}
     perm = torch.tensor([lookup[tuple(c)] for c in expect.tolist()])
     assert torch.equal(y1.feats[perm], y0.feats)
+
+
+def _split_scans(coords_n4, feats_nc, period):
+    """Per-scan spaces (batch index 0) and features of a batch, in batch order."""
+    spaces, feats = [], []
+    for b in range(int(coords_n4[:, 0].max()) + 1):
+        rows = coords_n4[:, 0] == b
+        c = coords_n4[rows].clone()
+        c[:, 0] = 0
+        spaces.append(CoordinateSpace(c, period))
+        feats.append(feats_nc[rows])
+    return spaces, feats
+
+
+@pytest.mark.parametrize("stride_in", [1, 2])
+def test_batched_space_equals_space_of_the_batch(stride_in):
+    """Maps concatenated from per-scan spaces (built once per scan, reused across batches)
+    give the same outputs, coordinates and gradients as the space built from the batch."""
+    coords, feats = random_grid(31, (3, 8, 6, 5), 0.35, 3)
+    coords[:, 1:] *= stride_in
+    feats.requires_grad_(True)
+    spaces, parts = _split_scans(coords, feats, 8 * stride_in)
+    # A scan whose maps were already built by another batch must give the same result.
+    sparse_conv(SparseTensor(parts[1].detach()[spaces[1].input_order], spaces[1], stride_in),
+                torch.randn(27, 3, 2, dtype=torch.float64), 3)
+    batched = BatchedSpace(spaces)
+    whole = CoordinateSpace(coords, 8 * stride_in)
+    assert torch.equal(batched.coords(stride_in), whole.coords(stride_in))
+    x_b = torch.cat(parts)[batched.input_order]
+    x_w = feats[whole.input_order]
+    w1 = torch.randn(27, 3, 4, dtype=torch.float64, requires_grad=True)
+    w2 = torch.randn(8, 4, 2, dtype=torch.float64, requires_grad=True)
+    wt = torch.randn(8, 2, 3, dtype=torch.float64, requires_grad=True)
+
+    def net(space, x):
+        y = sparse_conv(SparseTensor(x, space, stride_in), w1, 3)
+        z = sparse_conv(sparse_max_pool(y, 2, 2), w2, 2, stride=1, dilation=2)
+        return sparse_conv_transpose(z, wt, 2, 2), z
+
+    (out_b, mid_b), (out_w, mid_w) = net(batched, x_b), net(whole, x_w)
+    assert torch.equal(out_b.coords, out_w.coords) and torch.equal(mid_b.coords, mid_w.coords)
+    torch.testing.assert_close(out_b.feats, out_w.feats)
+    grads_b = torch.autograd.grad(out_b.feats.square().sum(), [feats, w1, w2, wt])
+    grads_w = torch.autograd.grad(out_w.feats.square().sum(), [feats, w1, w2, wt])
+    for g_b, g_w in zip(grads_b, grads_w, strict=True):
+        torch.testing.assert_close(g_b, g_w)
+
+
+def test_batched_space_rejects_multi_scan_members():
+    coords, _ = random_grid(3, (2, 8, 4, 3), 0.4, 1)
+    with pytest.raises(SparseError, match="one scan"):
+        BatchedSpace([CoordinateSpace(coords, 8)])
 
 
 def test_bad_input_raises():

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from leader.config import ProjectionConfig, to_dict
+from leader.data.augment import NO_AUGMENT, AugmentConfig, draw_motion, move_sensor
 from leader.data.sequence import Frame
 from leader.data.specs import DatasetSpec
 from leader.geometry.cylindrical import unproject
@@ -91,23 +92,40 @@ def _save(path: Path, s: TrainingSample) -> None:
 
 def prepare_samples(frames: Sequence[Frame], spec: DatasetSpec, preprocess: PreprocessConfig,
                     center_3: F64, stride: int, cache_root: Path | None = None,
-                    progress: bool = True) -> list[TrainingSample]:
-    """Training samples of ``frames``; with a cache folder, finished scans are reused (resume)."""
+                    progress: bool = True, augment: AugmentConfig = NO_AUGMENT
+                    ) -> list[TrainingSample]:
+    """Training samples of ``frames`` and of ``augment.copies`` moved copies of each.
+
+    With a cache folder, finished scans are reused (resume).
+    """
     cache = None if cache_root is None else _cache_dir(Path(cache_root), preprocess, center_3,
                                                        stride)
     samples = []
     for f in tqdm(frames, desc="preprocess", unit="scan", disable=not progress):
-        path = None if cache is None else cache / f"{f.sequence}_{f.timestamp}.npz"
-        if path is not None and path.is_file():
-            samples.append(_load(path))
-            continue
-        scan = spec.read_scan(f.path)
-        xyzi = np.column_stack([scan.points, scan.intensity])
-        sample = prepare_sample(xyzi, f.pose_44, preprocess, center_3, stride)
-        if path is not None:
-            _save(path, sample)
-        samples.append(sample)
+        scan = None
+        for copy in range(1 + augment.copies):
+            name = f"{f.sequence}_{f.timestamp}" + (f"_{_augment_key(augment, copy)}"
+                                                    if copy else "")
+            path = None if cache is None else cache / f"{name}.npz"
+            if path is not None and path.is_file():
+                samples.append(_load(path))
+                continue
+            if scan is None:
+                scan = spec.read_scan(f.path)
+            xyzi = np.column_stack([scan.points, scan.intensity])
+            pose = f.pose_44
+            if copy:
+                xyzi, pose = move_sensor(xyzi, pose, draw_motion(augment, copy, f.timestamp))
+            sample = prepare_sample(xyzi, pose, preprocess, center_3, stride)
+            if path is not None:
+                _save(path, sample)
+            samples.append(sample)
     return samples
+
+
+def _augment_key(augment: AugmentConfig, copy: int) -> str:
+    key = json.dumps(to_dict(augment) | {"copies": 0}, sort_keys=True)
+    return f"aug{hashlib.sha256(key.encode()).hexdigest()[:8]}_{copy}"
 
 
 def preprocess_config_for(spec: DatasetSpec, **overrides) -> PreprocessConfig:

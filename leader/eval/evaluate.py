@@ -19,6 +19,7 @@ from leader.data.specs import DatasetSpec
 from leader.errors import PoseError
 from leader.eval.metrics import PoseMetrics, compute_metrics
 from leader.eval.plots import plot_trajectory
+from leader.eval.yaw import scene_residuals
 from leader.geometry.se3 import pose_error
 from leader.io import atomic_write_text
 from leader.relocalizer import Relocalizer
@@ -34,6 +35,9 @@ class FrameResult:
     rotation_error_deg: float
     pose: NDArray[np.float64]  # NaN when the solver failed
     time_ms: float
+    # Median distance of the selected (reliable) scene coordinates from where the ground
+    # truth puts their voxels: what the solver had to work with.
+    selected_residual_m: float = float("nan")
 
 
 @dataclass
@@ -42,9 +46,16 @@ class EvalReport:
     overall: PoseMetrics
     per_sequence: dict[str, PoseMetrics]
 
+    @property
+    def median_selected_residual_m(self) -> float:
+        """Median over frames of each frame's median selected residual (NaN: none solved)."""
+        vals = [r.selected_residual_m for r in self.frames if np.isfinite(r.selected_residual_m)]
+        return float(np.median(vals)) if vals else float("nan")
+
     def as_dict(self) -> dict:
         return {"overall": self.overall.as_dict(),
-                "per_sequence": {k: v.as_dict() for k, v in self.per_sequence.items()}}
+                "per_sequence": {k: v.as_dict() for k, v in self.per_sequence.items()},
+                "median_selected_residual_m": self.median_selected_residual_m}
 
 
 def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
@@ -60,8 +71,9 @@ def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
         nan = np.full((4, 4), np.nan)
         return FrameResult(frame.sequence, frame.timestamp, np.inf, np.inf, nan, np.nan)
     t_err, r_err = pose_error(pred.pose, frame.pose_44)
+    residual = float(np.median(scene_residuals(pred, frame.pose_44)[pred.selected]))
     return FrameResult(frame.sequence, frame.timestamp, t_err, r_err, pred.pose,
-                       pred.timings_ms["total"])
+                       pred.timings_ms["total"], residual)
 
 
 def evaluate(reloc: Relocalizer, spec: DatasetSpec, frames: Sequence[Frame],
@@ -92,11 +104,11 @@ def write_report(report: EvalReport, frames: dict[tuple[str, int], Frame], out: 
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["sequence", "timestamp", "translation_error_m", "rotation_error_deg",
-                "x", "y", "z", "time_ms"])
+                "x", "y", "z", "time_ms", "selected_residual_m"])
     for r in report.frames:
         w.writerow([r.sequence, r.timestamp, f"{r.translation_error_m:.6f}",
                     f"{r.rotation_error_deg:.6f}", *(f"{v:.6f}" for v in r.pose[:3, 3]),
-                    f"{r.time_ms:.2f}"])
+                    f"{r.time_ms:.2f}", f"{r.selected_residual_m:.4f}"])
     atomic_write_text(out / "errors.csv", buf.getvalue())
     atomic_write_text(out / "summary.json", json.dumps(report.as_dict(), indent=2))
     for seq in report.per_sequence:

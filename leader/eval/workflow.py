@@ -22,6 +22,7 @@ class EvalConfig:
     solver: str = "sc2pcr"
     yaw: str = "none"  # "none", "random" or an angle in degrees (paper supplementary Table 8)
     seed: int = 0
+    phase_passes: int = 1  # InferenceConfig.phase_passes
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,8 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: DatasetSpec, root: str | P
                         out_dir: str | Path | None, config: EvalConfig = EvalConfig(),
                         progress: bool = True) -> EvalReport:
     """Load a checkpoint and evaluate it on a split of ``root``."""
-    reloc = Relocalizer.from_checkpoint(checkpoint, inference=InferenceConfig(config.solver))
+    inference = InferenceConfig(config.solver, phase_passes=config.phase_passes)
+    reloc = Relocalizer.from_checkpoint(checkpoint, inference=inference)
     split = "train" if config.split == "train" else "test"
     frames = split_frames(spec, root, split, config.every, config.limit or None)
     if config.yaw == "none":

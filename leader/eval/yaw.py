@@ -25,6 +25,7 @@ class YawRow:
     residual_median_m: float  # |scene coordinate - T_ref local point|, turned scan
     residual_p90_m: float
     base_residual_median_m: float  # the same for the un-turned scan
+    selected_residual_median_m: float  # over the voxels the solver used (reliable half)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -37,7 +38,7 @@ def turn(points_xyzi: ArrayLike, angle_rad: float) -> np.ndarray:
     return out
 
 
-def _residuals(pred: Prediction, T_ref_44: np.ndarray) -> np.ndarray:
+def scene_residuals(pred: Prediction, T_ref_44: np.ndarray) -> np.ndarray:
     """Distances of the predicted scene coordinates from the reference pose's mapping."""
     T_rect = T_ref_44 @ invert(pred.T_plane)  # rectified local frame -> world
     return np.linalg.norm(pred.scene_coords - transform(T_rect, pred.local_points), axis=1)
@@ -48,13 +49,14 @@ def yaw_study(reloc: Relocalizer, points_xyzi: ArrayLike, angles_deg: ArrayLike,
     """One :class:`YawRow` per angle, all against the same un-turned prediction."""
     base = reloc.predict(points_xyzi)
     T_ref = base.pose if T_gt_44 is None else np.asarray(T_gt_44, dtype=np.float64)
-    base_res = float(np.median(_residuals(base, T_ref)))
+    base_res = float(np.median(scene_residuals(base, T_ref)))
     rows = []
     for angle in np.asarray(angles_deg, dtype=np.float64):
         back = make_pose(rot_z(-np.deg2rad(angle)), np.zeros(3))
         moved = reloc.predict(turn(points_xyzi, np.deg2rad(angle)))
         dt, dr = pose_error(moved.pose, base.pose @ back)
-        res = _residuals(moved, T_ref @ back)
+        res = scene_residuals(moved, T_ref @ back)
         rows.append(YawRow(float(angle), dt, dr, float(np.median(res)),
-                           float(np.quantile(res, 0.9)), base_res))
+                           float(np.quantile(res, 0.9)), base_res,
+                           float(np.median(res[moved.selected]))))
     return rows

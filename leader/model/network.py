@@ -13,7 +13,7 @@ from leader.config import ProjectionConfig
 from leader.errors import ConfigError
 from leader.model.encoder import EncoderConfig, RPGEncoder
 from leader.model.regressor import MultiHeadMaxRegressor, RegressorConfig
-from leader.sparse import SparseTensor
+from leader.sparse import BatchedSpace, CoordinateSpace, SparseTensor
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,20 @@ class LeaderNet(nn.Module):
         return batch_scans(coords, feats, self.config.projection.azimuth_bins,
                            self.config.encoder.cyclic, device or self.device, self.dtype)
 
+    def scan_space(self, coords_m3: torch.Tensor, device: torch.device | str | None = None
+                   ) -> CoordinateSpace:
+        """The coordinate space of one scan; keep it to reuse its neighbour maps (see
+        :meth:`make_batch`)."""
+        return scan_space(coords_m3, self.config.projection.azimuth_bins,
+                          self.config.encoder.cyclic, device or self.device)
+
+    def make_batch(self, spaces: Sequence[CoordinateSpace], feats: Sequence[torch.Tensor]
+                   ) -> SparseTensor:
+        """Batch scans whose spaces were made by :meth:`scan_space` (maps built once each)."""
+        space = BatchedSpace(spaces)
+        feats_nc = torch.cat([torch.as_tensor(f) for f in feats]).to(space.device, self.dtype)
+        return SparseTensor(feats_nc[space.input_order], space, 1)
+
     @property
     def device(self) -> torch.device:
         return next(self.parameters()).device
@@ -97,6 +111,14 @@ class LeaderNet(nn.Module):
 
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def scan_space(coords_m3: torch.Tensor, period: int, cyclic: bool, device: torch.device | str
+               ) -> CoordinateSpace:
+    """Space of one scan's (azimuth, radial, height) indices, batch index 0."""
+    c = torch.as_tensor(coords_m3, dtype=torch.int64)
+    coords_n4 = torch.cat([torch.zeros((c.shape[0], 1), dtype=torch.int64), c], dim=1)
+    return CoordinateSpace(coords_n4.to(device), period if cyclic else None)
 
 
 def batch_scans(coords: Sequence[torch.Tensor], feats: Sequence[torch.Tensor], period: int,

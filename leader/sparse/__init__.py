@@ -15,9 +15,10 @@ from leader.sparse.nn import (
     SparseMaxPool,
 )
 from leader.sparse.ops import sparse_conv, sparse_conv_transpose, sparse_max_pool
-from leader.sparse.tensor import CoordinateSpace, SparseTensor, cat_features
+from leader.sparse.tensor import BatchedSpace, CoordinateSpace, SparseTensor, cat_features
 
 __all__ = [
+    "BatchedSpace",
     "CoordinateSpace",
     "KernelMap",
     "SparseBatchNorm",

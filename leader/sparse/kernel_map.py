@@ -1,15 +1,22 @@
 """Kernel offsets and neighbour maps (which input feeds which output through which weight).
 
-A map is stored per kernel offset as pairs ``(in_index, out_index)``, concatenated and split by
-``ptr`` like CSR. Lookups hash voxel coordinates into sorted int64 keys and use
-``torch.searchsorted``; along a cyclic axis the neighbour coordinate is taken modulo the period,
-which equals the paper's cyclic padding (eq. cyclic_padding) without materialising padded points.
+A map stores its pairs ``(in_index, out_index)`` grouped by kernel offset (split by ``ptr``
+like CSR), which is the order the per-offset matrix products want. For the reductions it also
+keeps the same pairs grouped by output and by input (:class:`Grouping`), so the ops sum each
+output (and, in the backward pass, each input) by a sparse-dense product instead of a
+scatter-add, always in the fixed order of the kernel offsets. Lookups hash voxel coordinates
+into sorted int64 keys and use ``torch.searchsorted``; along a cyclic axis the neighbour
+coordinate is taken modulo the period, which equals the paper's cyclic padding (eq.
+cyclic_padding) without materialising padded points.
 """
 
 from __future__ import annotations
 
 import itertools
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 
@@ -31,12 +38,44 @@ def kernel_offsets(kernel_size: int, device: torch.device | str = "cpu") -> torc
 
 
 @dataclass(frozen=True)
+class Grouping:
+    """The stored pairs grouped by the rows of one side: CSR ``(crow, col)``.
+
+    ``col[crow[r]:crow[r + 1]]`` are the positions (into ``in_index`` / ``out_index``) of the
+    pairs of row ``r``, in the order of their kernel offsets.
+    """
+
+    crow: torch.Tensor
+    col: torch.Tensor
+    rows: int
+
+    def matrix(self, dtype: torch.dtype) -> torch.Tensor:
+        """The 0/1 matrix (rows, pairs) that sums the pair rows of each row."""
+        ones = torch.ones(self.col.shape[0], dtype=dtype, device=self.col.device)
+        with warnings.catch_warnings():  # "sparse CSR support is in beta"
+            warnings.simplefilter("ignore", UserWarning)
+            return torch.sparse_csr_tensor(self.crow, self.col, ones,
+                                           (self.rows, self.col.shape[0]))
+
+    @classmethod
+    def of(cls, rows_p: torch.Tensor, offset_p: torch.Tensor, volume: int, rows: int
+           ) -> Grouping:
+        """Group pair positions by ``rows_p``, ties in offset order (one integer sort)."""
+        order = torch.argsort(rows_p * volume + offset_p)
+        counts = torch.bincount(rows_p, minlength=rows)
+        crow = torch.zeros(rows + 1, dtype=torch.int64, device=rows_p.device)
+        torch.cumsum(counts, 0, out=crow[1:])
+        return cls(crow, order, rows)
+
+
+@dataclass(frozen=True)
 class KernelMap:
     """Input/output index pairs per kernel offset.
 
     ``in_index[ptr[k]:ptr[k+1]]`` feed ``out_index[ptr[k]:ptr[k+1]]`` through weight ``k``.
     ``identity[k]`` marks an offset whose pairs are exactly ``arange(n_in) -> arange(n_out)``
-    (the centre of a submanifold kernel), which the ops run as one dense matmul.
+    (the centre of a submanifold kernel): its pairs are not stored (``ptr[k] == ptr[k+1]``)
+    and the ops run it as one dense matmul.
     """
 
     in_index: torch.Tensor
@@ -46,18 +85,101 @@ class KernelMap:
     n_in: int
     n_out: int
 
+    def __post_init__(self) -> None:
+        if any(self.identity) and self.n_in != self.n_out:
+            raise SparseError("kernel map: an identity offset needs n_in == n_out")
+        if any(i and self.ptr[k] != self.ptr[k + 1] for k, i in enumerate(self.identity)):
+            raise SparseError("kernel map: identity offsets store no pairs")
+
     @property
     def volume(self) -> int:
         return len(self.ptr) - 1
 
+    @property
+    def num_pairs(self) -> int:
+        """Stored pairs (those of the non-identity offsets)."""
+        return self.ptr[-1]
+
     def pairs(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.identity[k]:
+            i = torch.arange(self.n_in, device=self.in_index.device)
+            return i, i
         lo, hi = self.ptr[k], self.ptr[k + 1]
         return self.in_index[lo:hi], self.out_index[lo:hi]
 
+    @cached_property
+    def offset_index(self) -> torch.Tensor:
+        """Kernel offset of every stored pair."""
+        counts = torch.tensor([self.ptr[k + 1] - self.ptr[k] for k in range(self.volume)],
+                              device=self.in_index.device)
+        return torch.repeat_interleave(torch.arange(self.volume, device=counts.device), counts)
+
+    @cached_property
+    def by_output(self) -> Grouping:
+        return Grouping.of(self.out_index, self.offset_index, self.volume, self.n_out)
+
+    @cached_property
+    def by_input(self) -> Grouping:
+        return Grouping.of(self.in_index, self.offset_index, self.volume, self.n_in)
+
+    @cached_property
+    def table(self) -> torch.Tensor:
+        """(n_out, K) input row per output and offset; ``n_in`` where there is none."""
+        t = torch.full((self.n_out, self.volume), self.n_in, dtype=torch.int64,
+                       device=self.in_index.device)
+        for k in range(self.volume):
+            i, o = self.pairs(k)
+            t[o, k] = i
+        return t
+
     def transposed(self) -> KernelMap:
         """The same pairs with inputs and outputs swapped (for the transposed operator)."""
-        return KernelMap(self.out_index, self.in_index, self.ptr, self.identity, self.n_out,
-                         self.n_in)
+        t = KernelMap(self.out_index, self.in_index, self.ptr, self.identity, self.n_out,
+                      self.n_in)
+        for mine, theirs in (("by_output", "by_input"), ("by_input", "by_output")):
+            if mine in self.__dict__:  # reuse a grouping that is already built
+                t.__dict__[theirs] = self.__dict__[mine]
+        return t
+
+    @classmethod
+    def concat(cls, maps: Sequence[KernelMap]) -> KernelMap:
+        """The map of a batch whose inputs and outputs are those of ``maps`` one after another.
+
+        Pairs stay grouped by offset; the groupings are shifted, not rebuilt, so a batch of
+        scans whose maps were built once reuses them in every epoch.
+        """
+        first = maps[0]
+        if any(m.identity != first.identity for m in maps):
+            raise SparseError("kernel map concat: maps of different kernels")
+        in_off = list(itertools.accumulate([m.n_in for m in maps], initial=0))
+        out_off = list(itertools.accumulate([m.n_out for m in maps], initial=0))
+        ins, outs, counts = [], [], []
+        for k in range(first.volume):
+            for b, m in enumerate(maps):
+                lo, hi = m.ptr[k], m.ptr[k + 1]
+                ins.append(m.in_index[lo:hi] + in_off[b])
+                outs.append(m.out_index[lo:hi] + out_off[b])
+            counts.append(sum(m.ptr[k + 1] - m.ptr[k] for m in maps))
+        ptr = [0, *itertools.accumulate(counts)]
+        batch = cls(torch.cat(ins), torch.cat(outs), ptr, first.identity, in_off[-1],
+                    out_off[-1])
+        # Position shift per (scan, offset) from a scan's pair order to the batch's.
+        before = torch.zeros(first.volume, dtype=torch.int64)
+        shifts = []
+        for m in maps:
+            own = torch.tensor(m.ptr[:-1], dtype=torch.int64)
+            shifts.append(torch.tensor(ptr[:-1], dtype=torch.int64) + before - own)
+            before = before + torch.tensor(m.ptr[1:], dtype=torch.int64) - own
+        device = first.in_index.device
+        for name, rows in (("by_output", out_off), ("by_input", in_off)):
+            parts = [getattr(m, name) for m in maps]
+            cols = [g.col + s.to(device)[m.offset_index[g.col]]
+                    for g, s, m in zip(parts, shifts, maps, strict=True)]
+            nnz = list(itertools.accumulate([g.col.shape[0] for g in parts], initial=0))
+            crow = torch.cat([g.crow[:-1] + nnz[b] for b, g in enumerate(parts)] +
+                             [torch.tensor([nnz[-1]], device=device)])
+            batch.__dict__[name] = Grouping(crow, torch.cat(cols), rows[-1])
+        return batch
 
 
 def build_kernel_map(

@@ -1,10 +1,17 @@
 """Sparse convolution, transposed convolution and max-pooling as autograd functions.
 
-Each op walks its kernel map offset by offset: gather the inputs of offset k, multiply by the
-weight of offset k, add into the outputs (gather-matmul-index_add). The backward pass recomputes
-the gathers instead of storing them, so memory stays at the size of the features.
-Per output row the sum runs over offsets in a fixed order, so results do not depend on the order
-of the voxels (which an azimuth shift permutes).
+Convolution dataflow (no scatter-add): gather the inputs of all stored pairs at once, multiply
+each offset's block by its weight into one pair buffer, then sum the pair rows of every output
+with a sparse 0/1 matrix grouped by output (``KernelMap.by_output``). The identity offset of a
+submanifold kernel is one dense matmul. The backward pass mirrors it: gather the output
+gradients per pair, multiply by the transposed weights, sum per input with the grouping by
+input; weight gradients are one matmul per offset. The gathers are recomputed, not stored, so
+memory stays at the size of the features. Every sum runs over the kernel offsets in a fixed
+order, so results do not depend on the order of the voxels (which an azimuth shift permutes).
+
+Max-pooling takes, per output and channel, the maximum over the inputs of the map's dense
+table (offsets in order, the first offset wins ties): a compiled loop on the CPU
+(``cpu_kernels``), a gathered (outputs, offsets, channels) block elsewhere.
 """
 
 from __future__ import annotations
@@ -12,8 +19,27 @@ from __future__ import annotations
 import torch
 
 from leader.errors import SparseError
+from leader.sparse import cpu_kernels
 from leader.sparse.kernel_map import KernelMap
 from leader.sparse.tensor import SparseTensor
+
+
+def _pair_products(rows_pc: torch.Tensor, weight_kcd: torch.Tensor, kmap: KernelMap
+                   ) -> torch.Tensor:
+    """Row p of the result is ``rows[p] @ W[k_p]`` for every stored pair (k_p its offset).
+
+    ``weight_kcd`` must be contiguous: ``mm(out=...)`` with a transposed view is ~8x slower.
+    """
+    out_pd = rows_pc.new_empty(rows_pc.shape[0], weight_kcd.shape[2])
+    for k in range(kmap.volume):
+        lo, hi = kmap.ptr[k], kmap.ptr[k + 1]
+        if hi > lo:
+            torch.mm(rows_pc[lo:hi], weight_kcd[k], out=out_pd[lo:hi])
+    return out_pd
+
+
+def _identity_offset(kmap: KernelMap) -> int | None:
+    return kmap.identity.index(True) if any(kmap.identity) else None
 
 
 class _KernelMapConv(torch.autograd.Function):
@@ -22,13 +48,13 @@ class _KernelMapConv(torch.autograd.Function):
     @staticmethod
     def forward(ctx, feats_nc: torch.Tensor, weight_kcd: torch.Tensor, kmap: KernelMap
                 ) -> torch.Tensor:
-        out_md = feats_nc.new_zeros(kmap.n_out, weight_kcd.shape[2])
-        for k in range(kmap.volume):
-            i, o = kmap.pairs(k)
-            if kmap.identity[k]:
-                out_md += feats_nc @ weight_kcd[k]
-            elif i.numel():
-                out_md.index_add_(0, o, feats_nc.index_select(0, i) @ weight_kcd[k])
+        centre = _identity_offset(kmap)
+        out_md = (feats_nc @ weight_kcd[centre] if centre is not None else
+                  feats_nc.new_zeros(kmap.n_out, weight_kcd.shape[2]))
+        if kmap.num_pairs:
+            y_pd = _pair_products(feats_nc.index_select(0, kmap.in_index),
+                                  weight_kcd.contiguous(), kmap)
+            out_md = torch.addmm(out_md, kmap.by_output.matrix(y_pd.dtype), y_pd)
         ctx.save_for_backward(feats_nc, weight_kcd)
         ctx.kmap = kmap
         return out_md
@@ -38,22 +64,27 @@ class _KernelMapConv(torch.autograd.Function):
         feats_nc, weight_kcd = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
         grad_md = grad_md.contiguous()
-        grad_feats = torch.zeros_like(feats_nc) if ctx.needs_input_grad[0] else None
-        grad_weight = torch.zeros_like(weight_kcd) if ctx.needs_input_grad[1] else None
-        for k in range(kmap.volume):
-            i, o = kmap.pairs(k)
-            if not i.numel():
-                continue
-            g_kd = grad_md if kmap.identity[k] else grad_md.index_select(0, o)
-            x_kc = feats_nc if kmap.identity[k] else feats_nc.index_select(0, i)
-            if grad_weight is not None:
-                grad_weight[k] = x_kc.t() @ g_kd
-            if grad_feats is not None:
-                if kmap.identity[k]:
-                    grad_feats += g_kd @ weight_kcd[k].t()
-                else:
-                    grad_feats.index_add_(0, i, g_kd @ weight_kcd[k].t())
-        return grad_feats, grad_weight, None
+        need_x, need_w = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        centre = _identity_offset(kmap)
+        grad_w = torch.zeros_like(weight_kcd) if need_w else None
+        grad_x = None
+        if need_x:
+            grad_x = (grad_md @ weight_kcd[centre].t() if centre is not None else
+                      torch.zeros_like(feats_nc))
+        if need_w and centre is not None:
+            grad_w[centre] = feats_nc.t() @ grad_md
+        if kmap.num_pairs:
+            g_pd = grad_md.index_select(0, kmap.out_index)
+            if need_w:
+                x_pc = feats_nc.index_select(0, kmap.in_index)
+                for k in range(kmap.volume):
+                    lo, hi = kmap.ptr[k], kmap.ptr[k + 1]
+                    if hi > lo:
+                        torch.mm(x_pc[lo:hi].t(), g_pd[lo:hi], out=grad_w[k])
+            if need_x:
+                gx_pc = _pair_products(g_pd, weight_kcd.transpose(1, 2).contiguous(), kmap)
+                grad_x = torch.addmm(grad_x, kmap.by_input.matrix(gx_pc.dtype), gx_pc)
+        return grad_x, grad_w, None
 
 
 class _KernelMapMaxPool(torch.autograd.Function):
@@ -61,29 +92,27 @@ class _KernelMapMaxPool(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, feats_nc: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
-        n_out, channels = kmap.n_out, feats_nc.shape[1]
-        out_mc = feats_nc.new_full((n_out, channels), float("-inf"))
-        arg_mc = torch.full((n_out, channels), -1, dtype=torch.int64, device=feats_nc.device)
-        for k in range(kmap.volume):
-            i, o = kmap.pairs(k)
-            if not i.numel():
-                continue
-            cand = feats_nc.index_select(0, i)
-            cur = out_mc.index_select(0, o)
-            better = cand > cur  # strict: the first offset wins ties, independent of row order
-            out_mc[o] = torch.where(better, cand, cur)
-            arg_mc[o] = torch.where(better, i[:, None].expand(-1, channels), arg_mc[o])
-        if bool((arg_mc < 0).any()):
+        table_mk = kmap.table
+        if bool((table_mk == kmap.n_in).all(dim=1).any()):
             raise SparseError("max_pool: an output voxel has no input in its kernel window")
-        ctx.save_for_backward(arg_mc)
+        if feats_nc.device.type == "cpu":  # compiled loop: no (outputs, offsets, C) block
+            out_mc, src_mc = cpu_kernels.max_pool_forward(feats_nc, table_mk)
+        else:
+            padded = torch.cat([feats_nc, feats_nc.new_full((1, feats_nc.shape[1]),
+                                                            float("-inf"))])
+            out_mc, arg_mc = padded[table_mk].max(dim=1)  # first maximum: the lowest offset
+            src_mc = table_mk.gather(1, arg_mc)
+        ctx.save_for_backward(src_mc)
         ctx.n_in = feats_nc.shape[0]
         return out_mc
 
     @staticmethod
     def backward(ctx, grad_mc: torch.Tensor):
-        (arg_mc,) = ctx.saved_tensors
+        (src_mc,) = ctx.saved_tensors
+        if grad_mc.device.type == "cpu":
+            return cpu_kernels.max_pool_backward(grad_mc, src_mc, ctx.n_in), None
         channels = grad_mc.shape[1]
-        flat = arg_mc * channels + torch.arange(channels, device=grad_mc.device)[None, :]
+        flat = src_mc * channels + torch.arange(channels, device=grad_mc.device)[None, :]
         grad_nc = grad_mc.new_zeros(ctx.n_in * channels)
         grad_nc.index_add_(0, flat.reshape(-1), grad_mc.reshape(-1))
         return grad_nc.view(ctx.n_in, channels), None

@@ -9,6 +9,7 @@ stride inside a space.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -127,7 +128,12 @@ class CoordinateSpace:
         offsets_k3 = kernel_offsets(kernel, self.device) * (dilation * s_in)
         if s_out == s_in and kernel % 2 == 1:
             return self._symmetric_map(s_in, offsets_k3, cyclic)
-        return _mark_identity(self._lookup(s_out, s_in, offsets_k3, cyclic))
+        centre = [bool((o == 0).all()) and s_in == s_out for o in offsets_k3.cpu()]
+        if not any(centre):
+            return self._lookup(s_out, s_in, offsets_k3, cyclic)
+        # The zero offset of a stride-1 map pairs every voxel with itself: not looked up.
+        rest = self._lookup(s_out, s_in, offsets_k3[[not c for c in centre]], cyclic)
+        return _insert_identity(rest, centre.index(True))
 
     def _partition_map(self, s_in: int, s_out: int, kernel: int) -> KernelMap:
         """Kernel == stride: every input voxel has exactly one parent, found without search.
@@ -151,11 +157,10 @@ class CoordinateSpace:
         volume = offsets_k3.shape[0]
         centre = volume // 2
         half = self._lookup(stride, stride, offsets_k3[centre + 1:], cyclic)
-        n = self.num(stride)
         ins, outs, counts = [], [], []
         for k in range(volume):
             if k == centre:
-                i = o = torch.arange(n, device=self.device)
+                i = o = half.in_index[:0]
             elif k > centre:
                 i, o = half.pairs(k - centre - 1)
             else:
@@ -163,6 +168,7 @@ class CoordinateSpace:
             ins.append(i)
             outs.append(o)
             counts.append(i.numel())
+        n = self.num(stride)
         identity = [k == centre for k in range(volume)]
         return KernelMap(torch.cat(ins), torch.cat(outs), _ptr(counts), identity, n, n)
 
@@ -187,19 +193,80 @@ class CoordinateSpace:
         delta_nk = delta_nk + (moved_nk - a_n1) * mult_4[AZIMUTH]
         return build_kernel_map(self._codec.encode(query_n4), delta_nk, source.keys_n)
 
+class BatchedSpace:
+    """A batch of single-scan spaces laid end to end (scan b gets batch index b).
+
+    Its levels and maps are concatenations of the scans' own, which each scan builds once and
+    keeps: a training loop that holds one space per scan rebuilds no neighbour map after the
+    first epoch. Sorted order is (batch, azimuth, radial, height), so concatenation keeps it.
+    """
+
+    def __init__(self, spaces: Sequence[CoordinateSpace]) -> None:
+        if not spaces:
+            raise SparseError("BatchedSpace: expected at least one scan")
+        if any(sp.batch_size != 1 for sp in spaces):
+            raise SparseError("BatchedSpace: every member must hold one scan (batch index 0)")
+        if len({sp.period for sp in spaces}) != 1 or len({sp.device for sp in spaces}) != 1:
+            raise SparseError("BatchedSpace: members differ in period or device")
+        self.spaces = list(spaces)
+        self.period = spaces[0].period
+        self.device = spaces[0].device
+        offsets = list(itertools.accumulate([sp.num(1) for sp in spaces], initial=0))
+        self.input_order = torch.cat([sp.input_order + o
+                                      for sp, o in zip(spaces, offsets[:-1], strict=True)])
+        self._coords: dict[int, torch.Tensor] = {}
+        self._maps: dict[tuple, KernelMap] = {}
+
+    @property
+    def batch_size(self) -> int:
+        return len(self.spaces)
+
+    def num(self, stride: int) -> int:
+        return sum(sp.num(stride) for sp in self.spaces)
+
+    def has(self, stride: int) -> bool:
+        return stride in self._coords or all(sp.has(stride) for sp in self.spaces)
+
+    def coords(self, stride: int) -> torch.Tensor:
+        if stride not in self._coords:
+            parts = []
+            for b, sp in enumerate(self.spaces):
+                c_n4 = sp.coords(stride).clone()
+                c_n4[:, 0] = b
+                parts.append(c_n4)
+            self._coords[stride] = torch.cat(parts)
+        return self._coords[stride]
+
+    def conv_map(self, s_in: int, s_out: int, kernel: int, dilation: int, cyclic: bool
+                 ) -> KernelMap:
+        return self._concat(("conv", s_in, s_out, kernel, dilation, cyclic))
+
+    def transpose_map(self, s_in: int, s_out: int, kernel: int, dilation: int, cyclic: bool
+                      ) -> KernelMap:
+        return self._concat(("transpose", s_in, s_out, kernel, dilation, cyclic))
+
+    def _concat(self, key: tuple) -> KernelMap:
+        if key not in self._maps:
+            kind, *args = key
+            self._maps[key] = KernelMap.concat([getattr(sp, f"{kind}_map")(*args)
+                                                for sp in self.spaces])
+        return self._maps[key]
+
+
+Space = CoordinateSpace | BatchedSpace
+
+
 def _ptr(counts: list[int]) -> list[int]:
     return [0, *itertools.accumulate(counts)]
 
 
-def _mark_identity(kmap: KernelMap) -> KernelMap:
-    """Flag offsets whose pairs are the identity (run as one dense matmul in the ops)."""
-    if kmap.n_in != kmap.n_out:
-        return kmap
-    identity = []
-    for k in range(kmap.volume):
-        i, o = kmap.pairs(k)
-        identity.append(i.numel() == kmap.n_out and bool(torch.equal(i, o)))
-    return KernelMap(kmap.in_index, kmap.out_index, kmap.ptr, identity, kmap.n_in, kmap.n_out)
+def _insert_identity(kmap: KernelMap, centre: int) -> KernelMap:
+    """``kmap`` with an identity offset (no stored pairs) inserted at position ``centre``."""
+    sizes = [kmap.ptr[k + 1] - kmap.ptr[k] for k in range(kmap.volume)]
+    sizes.insert(centre, 0)
+    identity = [k == centre for k in range(kmap.volume + 1)]
+    return KernelMap(kmap.in_index, kmap.out_index, _ptr(sizes), identity, kmap.n_in,
+                     kmap.n_out)
 
 
 def _check_coords(coords_n4: torch.Tensor, period: int | None) -> None:
@@ -221,7 +288,7 @@ class SparseTensor:
     """Features of the occupied voxels of ``space`` at ``stride`` (rows follow its sorted order)."""
 
     feats: torch.Tensor
-    space: CoordinateSpace
+    space: Space
     stride: int = 1
 
     def __post_init__(self) -> None:

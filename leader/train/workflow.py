@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from leader.config import to_dict
+from leader.data.augment import AugmentConfig
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import split_frames
 from leader.data.specs import DatasetSpec
@@ -25,6 +26,7 @@ class DataConfig:
     every: int = 1  # keep every n-th training frame
     limit: int = 0  # at most this many frames (0: all)
     center_mode: str = "public"  # see leader.data.learning.scene_center
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # moved copies of scans
 
 
 def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
@@ -43,5 +45,6 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
                 "scene_center": [float(c) for c in center]}
     atomic_write_text(out / "run_config.json", json.dumps(resolved, indent=2))
     stride = make_config(config.preset).encoder.total_stride
-    samples = prepare_samples(frames, spec, pre, center, stride, out / "cache", progress)
+    samples = prepare_samples(frames, spec, pre, center, stride, out / "cache", progress,
+                              data.augment)
     return train(config, samples, pre, center, out, progress)

@@ -1,0 +1,156 @@
+"""Learning diagnostics on a generated dataset: the overfitting ladder, a learning-rate range
+test and a profile of the training step.
+
+    python benchmarks/bench_learning.py ladder  --root DIR [--rungs 1,8,0] [--steps 400]
+    python benchmarks/bench_learning.py lrrange --root DIR [--steps 200]
+    python benchmarks/bench_learning.py profile --root DIR
+
+``DIR`` is a dataset written by ``leader synth`` (e.g. ``--preset nclt-tiny``). Every rung of
+the ladder trains the demo recipe (``leader.demo.DemoConfig``) on 1, 8 or all (0) training
+scans and reports, every ``--every`` steps, the median scene-coordinate error of all encoder
+output voxels and of the reliable half (eq. selection) on those scans and on the test run, in
+eval mode, against steps and against training seconds (evaluation time excluded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
+from leader.data.sequence import split_frames
+from leader.data.specs import load_spec
+from leader.demo import DemoConfig
+from leader.eval.scene import scene_errors
+from leader.train.trainer import _step, train
+
+
+def _data(root: Path, cache: Path, center_mode: str):
+    spec = load_spec("synthetic-nclt")
+    pre = preprocess_config_for(spec)
+    frames = split_frames(spec, root, "train")
+    center = scene_center(np.stack([f.pose_44 for f in frames]), pre.projection.max_range,
+                          center_mode)
+    train = prepare_samples(frames, spec, pre, center, 16, cache, progress=False)
+    test = prepare_samples(split_frames(spec, root, "test"), spec, pre, center, 16, cache,
+                           progress=False)
+    return train, test, pre, center
+
+
+def _subset(samples: list, n: int) -> list:
+    return samples if n in (0, len(samples)) else samples[:: max(1, len(samples) // n)][:n]
+
+
+def ladder(args, cfg: DemoConfig) -> None:
+    train_all, test, pre, center = _data(args.root, args.cache, cfg.center_mode)
+    print("| scans | step | seconds | train median m | train reliable m | test median m "
+          "| test reliable m |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for n in args.rungs:
+        samples = _subset(train_all, n)
+        # The recipe's schedule spans --steps steps whatever the rung size.
+        epochs = math.ceil(args.steps * cfg.train.batch_size / len(samples))
+        tcfg = replace(cfg.train, epochs=epochs, max_steps=args.steps)
+        monitor = _LadderMonitor(len(samples), samples[:: max(1, len(samples) // 16)],
+                                 test[:: max(1, len(test) // 16)])
+        with tempfile.TemporaryDirectory() as run:
+            train(tcfg, samples, pre, center, run, progress=False, monitor=monitor,
+                  monitor_every=args.every)
+
+
+class _LadderMonitor:
+    """Prints one table row: errors on (up to 16 of) the rung's scans and the test scans."""
+
+    def __init__(self, n: int, seen: list, probe: list) -> None:
+        self.n, self.seen, self.probe = n, seen, probe
+
+    def __call__(self, step: int, seconds: float, model) -> None:
+        tr, te = scene_errors(model, self.seen), scene_errors(model, self.probe)
+        print(f"| {self.n} | {step} | {seconds:.0f} | {tr.median_m:.3f} | "
+              f"{tr.reliable_median_m:.3f} | {te.median_m:.3f} | {te.reliable_median_m:.3f} |",
+              flush=True)
+
+
+def lr_range(args, cfg: DemoConfig) -> None:
+    """Loss against an exponentially increasing learning rate (Smith's range test)."""
+    samples, _, pre, _ = _data(args.root, args.cache, cfg.center_mode)
+    from leader.model import LeaderNet, make_config
+
+    torch.manual_seed(cfg.train.seed)
+    model = LeaderNet(make_config(cfg.train.preset, coordinate_scale=cfg.train.coordinate_scale,
+                                  projection=pre.projection)).train()
+    opt = torch.optim.Adam(model.parameters(), lr=args.lr_min)
+    rng = np.random.default_rng(0)
+    ratio = (args.lr_max / args.lr_min) ** (1 / (args.steps - 1))
+    smooth, best = None, math.inf
+    print("| step | lr | loss (EMA 0.9) |")
+    print("| ---: | ---: | ---: |")
+    for step in range(args.steps):
+        lr = args.lr_min * ratio**step
+        for g in opt.param_groups:
+            g["lr"] = lr
+        idx = rng.choice(len(samples), cfg.train.batch_size, replace=False)
+        loss = _step(model, [samples[i] for i in idx], cfg.train.loss)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        value = float(loss.detach())
+        smooth = value if smooth is None else 0.9 * smooth + 0.1 * value
+        best = min(best, smooth)
+        if step % max(1, args.steps // 25) == 0 or step == args.steps - 1:
+            print(f"| {step} | {lr:.2e} | {smooth:.3f} |", flush=True)
+        if not math.isfinite(smooth) or smooth > 4 * best:
+            print(f"diverged at lr {lr:.2e} (step {step})")
+            break
+
+
+def profile(args, cfg: DemoConfig) -> None:
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    samples, _, pre, center = _data(args.root, args.cache, cfg.center_mode)
+    tcfg = replace(cfg.train, epochs=1, max_steps=3)
+    with tempfile.TemporaryDirectory() as run:
+        model = train(tcfg, samples[: 3 * tcfg.batch_size], pre, center, run,
+                      progress=False).model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    batch = samples[: tcfg.batch_size]
+    spaces = [model.scan_space(torch.from_numpy(s.coords_m3)) for s in batch]
+    for _ in range(2):  # build the maps, warm up
+        _step(model, batch, tcfg.loss, spaces).backward()
+    t0 = time.perf_counter()
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        loss = _step(model, batch, tcfg.loss, spaces)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    print(f"one step of batch {tcfg.batch_size} (maps reused), profiled: "
+          f"{(time.perf_counter() - t0) * 1e3:.0f} ms")
+    print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=["ladder", "lrrange", "profile"])
+    ap.add_argument("--root", type=Path, required=True)
+    ap.add_argument("--cache", type=Path, default=None)
+    ap.add_argument("--rungs", default="1,8,0", help="training scans per rung (0: all)")
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--every", type=int, default=50)
+    ap.add_argument("--lr-min", type=float, default=1e-5)
+    ap.add_argument("--lr-max", type=float, default=1e-1)
+    args = ap.parse_args()
+    args.rungs = [int(v) for v in args.rungs.split(",")]
+    args.cache = args.cache or args.root / ".bench_cache"
+    {"ladder": ladder, "lrrange": lr_range, "profile": profile}[args.what](args, DemoConfig())
+
+
+if __name__ == "__main__":
+    main()

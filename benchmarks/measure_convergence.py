@@ -1,0 +1,56 @@
+"""The spread over training seeds that sets the bounds of tests/test_convergence.py.
+
+    python benchmarks/measure_convergence.py [--seeds 20 21 22]
+
+Runs the test's own pipeline (same data, steps, recipe) once per seed and prints, per seed, the
+held-out metrics of the trained model, of the one-epoch control and of the input-ignoring
+control, next to the scan-ignoring baseline. Copy the numbers into the test's MEASURED.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+
+from test_convergence import (
+    SEEDS,
+    baseline,
+    held_out_metrics,
+    ignoring_input,
+    meets_bounds,
+    run_seed,
+)
+
+
+def _row(name: str, m) -> str:
+    return (f"| {name} | {m.mean_translation_m:.3f} | {m.median_translation_m:.3f} | "
+            f"{m.mean_rotation_deg:.2f} | {m.failures} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    args = parser.parse_args()
+    print("| seed / model | mean m | median m | mean deg | failures | meets bounds |")
+    print("| --- | ---: | ---: | ---: | ---: | :---: |")
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in args.seeds:
+            t0 = time.perf_counter()
+            run = run_seed(Path(tmp), seed)
+            base = baseline(run.train_frames, run.held_out)
+            models = {"trained": run.trained, "one epoch": run.one_epoch,
+                      "ignores input": ignoring_input(run)}
+            for name, reloc in models.items():
+                m = held_out_metrics(reloc, run)
+                print(f"{_row(f'{seed} {name}', m)} {'yes' if meets_bounds(m, base) else 'no'} |")
+            print(f"{_row(f'{seed} baseline', base)} - |  ({time.perf_counter() - t0:.0f} s)",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""The demo's acceptance checks read the right numbers and can fail."""
+
+from __future__ import annotations
+
+import copy
+
+from leader.demo import acceptance
+
+
+def _summary() -> dict:
+    overall = {"mean_translation_m": 0.4, "median_translation_m": 0.3, "mean_rotation_deg": 1.0,
+               "within_m": {"0.5": 0.7}}
+    return {"eval": {"overall": overall, "median_selected_residual_m": 0.8},
+            "eval_random_yaw": {"overall": dict(overall, mean_translation_m=0.42)},
+            "yaw_study": [{"pose_translation_change_m": 1e-13, "pose_rotation_change_deg": 0.1}],
+            "seconds": {"total": 800.0}}
+
+
+def test_a_run_that_meets_every_target_passes():
+    assert all(c.met for c in acceptance(_summary()))
+
+
+def test_each_target_can_fail():
+    edits = [
+        ("seconds", "total", 901.0),
+        ("eval", "median_selected_residual_m", 1.5),
+    ]
+    for section, key, value in edits:
+        s = copy.deepcopy(_summary())
+        s[section][key] = value
+        assert sum(not c.met for c in acceptance(s)) == 1
+    for key, value in (("median_translation_m", 0.6), ("mean_rotation_deg", 2.5)):
+        s = copy.deepcopy(_summary())
+        s["eval"]["overall"][key] = value
+        s["eval_random_yaw"]["overall"][key] = value
+        assert sum(not c.met for c in acceptance(s)) == 1, key
+    s = copy.deepcopy(_summary())
+    s["eval"]["overall"]["within_m"]["0.5"] = 0.4
+    assert [c.name for c in acceptance(s) if not c.met] == ["frames under 0.5 m"]
+    s = copy.deepcopy(_summary())
+    s["eval_random_yaw"]["overall"]["mean_translation_m"] = 0.5  # +25 %
+    assert [c.name for c in acceptance(s) if not c.met] == [
+        "random yaw: change of the mean errors"]
+    s = copy.deepcopy(_summary())
+    s["yaw_study"].append({"pose_translation_change_m": 0.3, "pose_rotation_change_deg": 0.0})
+    assert [c.name for c in acceptance(s) if not c.met] == ["yaw study: largest pose change"]
