@@ -18,11 +18,11 @@ import time
 import numpy as np
 
 from leader.geometry.se3 import matrix_to_euler
-from synth.city import preset
-from synth.platform import platform_preset, simulate
-from synth.roads import generate_roads
-from synth.routes import LaneSpec, PathParams, covering_tour, route_to_path
-from synth.terrain import generate_terrain
+from synth.motion.platform import platform_preset, simulate
+from synth.motion.routes import LaneSpec, PathParams, covering_tour, route_to_path
+from synth.world.city import preset
+from synth.world.roads import generate_roads
+from synth.world.terrain import generate_terrain
 
 
 def run(name: str, timestep: float, sim_s: float, city_preset: str) -> dict:

@@ -8,7 +8,8 @@ loop: the rows "+ NCLT write" write every scan as ``velodyne_sync/<utime>.bin`` 
 and its bare cast interleaved (medians). The bare cast is ``RaycastingScene.cast_rays`` on a
 prepared float32 ray tensor for the same pose.
 
-The row "generator frame" is the generator's own frame loop (``synth.generate.write_frames``):
+The row "generator frame" is the generator's own frame loop
+(``synth.output.generate.write_frames``):
 sensor poses from a trajectory at the sensor's pose knots (motion distortion), the scan, the
 storable-range filter, and the NCLT write handed to a ``WriteBehind`` thread as the generator
 does. Because writes overlap the next scan, it is timed as whole phases: N bare casts, then the
@@ -35,12 +36,12 @@ import numpy as np
 
 from leader.data.formats import nclt
 from leader.io import WriteBehind
-from synth.city import generate_city, preset
-from synth.generate import KnotPoses, _knot_times, _single_threaded_blas, keep_storable
-from synth.presets import dataset_preset
-from synth.raycast import Open3DBackend
-from synth.sensor import Scan, SensorModel
-from synth.trajectory import Trajectory
+from synth.motion.trajectory import Trajectory
+from synth.output.generate import KnotPoses, _knot_times, _single_threaded_blas, keep_storable
+from synth.output.presets import dataset_preset
+from synth.sensor.model import Scan, SensorModel
+from synth.sensor.raycast import Open3DBackend
+from synth.world.city import generate_city, preset
 
 
 def _poses(city, n: int) -> list[np.ndarray]:
@@ -122,7 +123,7 @@ def run(preset_name: str, scans: int, threads: int,
 
 
 class GeneratorLoop:
-    """The frame loop of ``synth.generate.write_frames`` on benchmark poses, and the bare
+    """The frame loop of ``synth.output.generate.write_frames`` on benchmark poses, and the bare
     casts of the same frames' rays."""
 
     def __init__(self, preset_name: str, scans: int, threads: int) -> None:

@@ -10,9 +10,9 @@ from leader.preprocess import PreprocessConfig, preprocess_scan
 def city_scans(count: int = 1, preset_name: str = "small", seed: int = 0,
                height: float = 1.5) -> list[np.ndarray]:
     """``count`` (N, 4) scans x, y, z, intensity from sensor poses along the longest road."""
-    from synth.city import generate_city, preset
-    from synth.raycast import make_backend
-    from synth.sensor import SensorModel
+    from synth.sensor.model import SensorModel
+    from synth.sensor.raycast import make_backend
+    from synth.world.city import generate_city, preset
 
     city = generate_city(preset(preset_name), seed)
     backend = make_backend("open3d", city.scene())

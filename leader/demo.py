@@ -50,7 +50,7 @@ class DemoConfig:
 
 
 def _generate(cfg: DemoConfig, root: Path) -> dict[str, int]:
-    from synth.generate import generate, make_config
+    from synth.output.generate import generate, make_config
 
     report = generate(make_config(cfg.dataset_preset, cfg.seed), root, preview=True)
     return report.sequences

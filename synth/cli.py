@@ -64,8 +64,8 @@ def synth_command(
     """Generate a synthetic LiDAR dataset (NCLT or Oxford layout) with exact ground truth."""
     from rich.console import Console
 
-    from synth.generate import generate, make_config, parse_shard
-    from synth.sequences import TrajectorySource
+    from synth.output.generate import generate, make_config, parse_shard
+    from synth.output.sequences import TrajectorySource
 
     source = None
     if trajectory is not None:
@@ -89,7 +89,7 @@ def synth_presets_command() -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from synth.presets import PRESETS
+    from synth.output.presets import PRESETS
 
     table = Table("preset", "layout", "city", "platform", "train", "test", "frame Hz",
                   "description")

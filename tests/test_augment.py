@@ -46,7 +46,7 @@ def test_prepare_samples_adds_cached_copies(tmp_path):
     from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
     from leader.data.sequence import sequence_frames
     from leader.data.specs import load_spec
-    from synth.generate import generate, make_config
+    from synth.output.generate import generate, make_config
 
     generate(make_config("nclt-tiny", 0, max_frames=2), tmp_path / "data", progress=False)
     spec = load_spec("synthetic-nclt")

@@ -88,7 +88,7 @@ class SeedRun:
 
 def run_seed(root: Path, seed: int) -> SeedRun:
     """Generate the data into ``root`` (once), train STEPS steps and one epoch with ``seed``."""
-    from synth.generate import generate, make_config
+    from synth.output.generate import generate, make_config
 
     data = root / "data"
     generate(make_config("nclt-tiny", 0), data, progress=False)

@@ -9,10 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from leader.errors import GeometryError
-from synth.city import City, generate_city, preset
-from synth.raycast import BACKENDS, RayHits, make_backend
-from synth.scene import CityObject, Scene, Semantic
-from synth.sensor import SensorModel
+from synth.sensor.model import SensorModel
+from synth.sensor.raycast import BACKENDS, RayHits, make_backend
+from synth.world.city import City, generate_city, preset
+from synth.world.scene import CityObject, Scene, Semantic
 
 
 @pytest.fixture(scope="module")

@@ -13,10 +13,7 @@ from hypothesis import strategies as st
 
 from leader.errors import ConfigError
 from leader.geometry.se3 import interpolate_pose, pose_from_xyzrpy, random_pose
-from synth.city import City, generate_city, preset
-from synth.raycast import make_backend
-from synth.scene import CityObject, Scene, Semantic
-from synth.sensor import (
+from synth.sensor.model import (
     BeamTable,
     SensorModel,
     SensorParams,
@@ -24,6 +21,9 @@ from synth.sensor import (
     interpolate_poses,
     points_from_columns,
 )
+from synth.sensor.raycast import make_backend
+from synth.world.city import City, generate_city, preset
+from synth.world.scene import CityObject, Scene, Semantic
 
 HDL32E_NOTES = [-30.67, -9.33, -29.33, -8.00, -28.00, -6.67, -26.67, -5.33, -25.33, -4.00,
                 -24.00, -2.67, -22.67, -1.33, -21.33, 0.00, -20.00, 1.33, -18.67, 2.67, -17.33,
@@ -337,7 +337,7 @@ def test_column_arrays_round_trip(city: City, city_backend, order: str) -> None:
 
 def test_compiled_returns_equal_the_numpy_formulas(ring: Scene) -> None:
     """The compiled per-ray loop applies steps 5-6 of the module docstring exactly."""
-    from synth.kernels import returns_kernel
+    from synth.sensor.kernels import returns_kernel
 
     p = SensorParams(drop_probability=0.02, low_return_drop=0.6, low_return_threshold=0.3,
                      min_range=3.0)

@@ -16,9 +16,9 @@ from leader.data.formats import nclt, splits
 from leader.data.sequence import sequence_frames, split_frames, split_sequences
 from leader.data.specs import load_spec
 from leader.errors import ConfigError, FormatError
-from synth import generate as gen
 from synth.cli import synth_command, synth_presets_command
-from synth.presets import PRESETS, dataset_preset
+from synth.output import generate as gen
+from synth.output.presets import PRESETS, dataset_preset
 
 FRAMES = 3  # per sequence: 9 frames of nclt-tiny per generation
 
@@ -189,11 +189,11 @@ def test_cli_end_to_end_with_previews(tmp_path: Path) -> None:
 
 # ----------------------------------------------------------------------------- pieces
 def test_district_frames_and_knot_poses() -> None:
-    from synth.city import preset
-    from synth.mounts import compose
-    from synth.roads import generate_roads
-    from synth.sequences import frame_times, road_district
-    from synth.trajectory import Trajectory
+    from synth.motion.mounts import compose
+    from synth.motion.trajectory import Trajectory
+    from synth.output.sequences import frame_times, road_district
+    from synth.world.city import preset
+    from synth.world.roads import generate_roads
 
     roads = generate_roads(preset("small").road_params(), np.random.default_rng(0))
     district = road_district(roads, (132.0, 132.0))

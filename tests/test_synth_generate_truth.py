@@ -17,18 +17,18 @@ from scipy.spatial import cKDTree
 from leader.data.formats import ground_truth_h5, nclt, oxford, pose_stats, timeline
 from leader.data.sequence import sequence_frames, split_frames
 from leader.data.specs import load_spec
-from synth import generate as gen
-from synth.city import generate_city
-from synth.city import preset as city_preset
-from synth.mounts import VEHICLE_IN_BODY_XYZ, T_ned_city, compose
-from synth.npz import read_npz
-from synth.presets import dataset_preset
-from synth.raycast import make_backend
-from synth.scene import Scene, Semantic
-from synth.seasons import make_season
-from synth.sensor import SensorModel
-from synth.sequences import TrajectorySource
-from synth.trajectory import FLIP_44
+from synth.motion.mounts import VEHICLE_IN_BODY_XYZ, T_ned_city, compose
+from synth.motion.trajectory import FLIP_44
+from synth.output import generate as gen
+from synth.output.npz import read_npz
+from synth.output.presets import dataset_preset
+from synth.output.sequences import TrajectorySource
+from synth.sensor.model import SensorModel
+from synth.sensor.raycast import make_backend
+from synth.world.city import generate_city
+from synth.world.city import preset as city_preset
+from synth.world.scene import Scene, Semantic
+from synth.world.seasons import make_season
 
 SIGMA = 0.02  # SensorParams.range_noise_sigma of the presets
 Q_NCLT = 0.0025 * np.sqrt(3)  # largest error of the 5 mm coordinate quantisation

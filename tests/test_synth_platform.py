@@ -8,7 +8,7 @@ import pytest
 
 from leader.errors import ConfigError
 from leader.geometry.se3 import is_rotation, matrix_to_euler
-from synth.platform import (
+from synth.motion.platform import (
     SpeedBump,
     _make_sim,
     bump_meshes,
@@ -17,9 +17,9 @@ from synth.platform import (
     platform_preset,
     simulate,
 )
-from synth.routes import Path2D, blend_corners
-from synth.terrain import Terrain, generate_terrain
-from synth.trajectory import Trajectory
+from synth.motion.routes import Path2D, blend_corners
+from synth.motion.trajectory import Trajectory
+from synth.world.terrain import Terrain, generate_terrain
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ from hypothesis import strategies as st
 
 from leader.errors import ConfigError, GeometryError
 from leader.geometry.se3 import interpolate_pose, invert, pose_from_xyzrpy, random_pose
-from synth.platform import follow_trajectory, platform_preset
-from synth.terrain import Terrain, generate_terrain
-from synth.trajectory import FLIP_44, Trajectory, drape_on_terrain, from_ground_truth
+from synth.motion.platform import follow_trajectory, platform_preset
+from synth.motion.trajectory import FLIP_44, Trajectory, drape_on_terrain, from_ground_truth
+from synth.world.terrain import Terrain, generate_terrain
 
 
 def random_trajectory(n: int, seed: int, step_us: int = 100_000) -> Trajectory:

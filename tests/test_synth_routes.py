@@ -10,8 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from leader.errors import GeometryError
-from synth.roads import RoadEdge, RoadNetwork
-from synth.routes import (
+from synth.motion.routes import (
     LaneSpec,
     Path2D,
     PathParams,
@@ -28,6 +27,7 @@ from synth.routes import (
     truncate_route,
     wander_offsets,
 )
+from synth.world.roads import RoadEdge, RoadNetwork
 
 
 def grid_network(nx: int = 3, ny: int = 3, block: float = 40.0, width: float = 8.0) -> RoadNetwork:

@@ -7,10 +7,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from leader.errors import ConfigError, GeometryError
-from synth.platform import platform_preset, simulate
-from synth.roads import RoadParams, generate_roads
-from synth.routes import RoadGraph, edge_lengths
-from synth.runs import (
+from synth.motion.platform import platform_preset, simulate
+from synth.motion.routes import RoadGraph, edge_lengths
+from synth.motion.runs import (
     RunPlanParams,
     choose_detour_edges,
     detour_gap,
@@ -21,7 +20,8 @@ from synth.runs import (
     season_from_name,
     start_time_from_name,
 )
-from synth.terrain import generate_terrain
+from synth.world.roads import RoadParams, generate_roads
+from synth.world.terrain import generate_terrain
 
 TRAIN = ("2012-01-22", "2012-02-02", "2012-02-18", "2012-05-11")
 TEST = ("2012-02-12", "2012-02-19", "2012-03-31", "2012-05-26")

@@ -10,12 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from leader.errors import ConfigError
-from synth import objects as ob
-from synth.city import PRESETS, City, generate_city, preset
-from synth.roads import RoadParams, generate_roads
-from synth.scene import CityObject, Scene, Semantic, mesh_digest
-from synth.seasons import CONSTRUCTION_SEASON, construction_lot, make_season
-from synth.terrain import Terrain, generate_terrain
+from synth.world import objects as ob
+from synth.world.city import PRESETS, City, generate_city, preset
+from synth.world.roads import RoadParams, generate_roads
+from synth.world.scene import CityObject, Scene, Semantic, mesh_digest
+from synth.world.seasons import CONSTRUCTION_SEASON, construction_lot, make_season
+from synth.world.terrain import Terrain, generate_terrain
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ FLIP_44 = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 class HeightField(Protocol):
-    """What the kinematic replay needs from ``synth.terrain.Terrain``."""
+    """What the kinematic replay needs from ``synth.world.terrain.Terrain``."""
 
     def height(self, xy_n2: ArrayLike) -> np.ndarray: ...
 
@@ -143,7 +143,7 @@ class Trajectory:
 
     def pose_source(self, T_body_sensor_44: ArrayLike | None = None) -> Callable[[float], F64]:
         """``t_s -> T_world_sensor`` with t in seconds (the ``pose_at`` callable that
-        ``synth.sensor.SensorModel.scan`` takes); the body pose without an extrinsic."""
+        ``synth.sensor.model.SensorModel.scan`` takes); the body pose without an extrinsic."""
         T_bs = np.eye(4) if T_body_sensor_44 is None else np.asarray(T_body_sensor_44,
                                                                      dtype=np.float64)
 
@@ -180,7 +180,8 @@ def from_ground_truth(
     offset subtracted in float64, so UTM magnitudes lose nothing) and z to 0. With a
     ``terrain``, the replay is kinematic over it: z = terrain height + ``body_height_m``, and
     (``follow_slope``) the real attitude is tilted onto the terrain normal. To drive the window
-    with the physics platform instead, pass the result to ``synth.platform.follow_trajectory``.
+    with the physics platform instead, pass the result to
+    ``synth.motion.platform.follow_trajectory``.
     """
     traj = _ground_truth_window(poses_n44, times_us, start_s, duration_s)
     if frame == "ned":

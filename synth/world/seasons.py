@@ -22,9 +22,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from synth import objects as ob
-from synth.city import City, Lot, along, random_shrub_attrs
-from synth.scene import CityObject, Semantic
+from synth.world import objects as ob
+from synth.world.city import City, Lot, along, random_shrub_attrs
+from synth.world.scene import CityObject, Semantic
 
 CONSTRUCTION_SEASON = 2
 PHASES = ("summer", "autumn", "winter", "spring")

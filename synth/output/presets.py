@@ -5,7 +5,7 @@ spec (``datasets/synthetic-nclt.toml``, ``datasets/synthetic-oxford.toml``), in 
 the tiny and small presets use some of them, and the split files written into the dataset root
 list the ones that exist (``leader.data.sequence.split_frames`` prefers those files).
 
-Seasons: a sequence's *visit index* (``synth.seasons.make_season``: 0 = the city itself, later
+Seasons: a sequence's *visit index* (``synth.world.seasons.make_season``: 0 = the city itself, later
 visits move cars, regrow or strip the trees and, from ``SeasonParams.construction_season`` on,
 add a construction site) is its rank in the chronological order of all the spec's sequences,
 so a sequence name means the same world in every preset.
@@ -38,10 +38,10 @@ from numpy.typing import NDArray
 from leader.data.formats import hdl32e
 from leader.data.specs import DatasetSpec, load_spec
 from leader.errors import ConfigError
-from synth.mounts import oxford_body_sensor
-from synth.platform import platform_preset
-from synth.seasons import SeasonParams
-from synth.sensor import BeamTable, SensorParams
+from synth.motion.mounts import oxford_body_sensor
+from synth.motion.platform import platform_preset
+from synth.sensor.model import BeamTable, SensorParams
+from synth.world.seasons import SeasonParams
 
 F64 = NDArray[np.float64]
 
@@ -73,8 +73,8 @@ class DatasetPreset:
     description: str
     layout: str  # "nclt" | "oxford": the file layout, world frame and sensor conventions
     spec: str  # dataset spec whose sequence names and files this preset writes
-    city: str  # synth.city preset
-    platform: str  # synth.platform preset
+    city: str  # synth.world.city preset
+    platform: str  # synth.motion.platform preset
     train: tuple[str, ...]
     test: tuple[str, ...]
     mounts: tuple[SensorMount, ...]
@@ -82,7 +82,7 @@ class DatasetPreset:
     sensor: SensorParams
     city_overrides: dict = field(default_factory=dict)
     district_m: tuple[float, float] | None = None  # roads the runs cover (centred box)
-    runs: dict = field(default_factory=dict)  # synth.runs.RunPlanParams fields
+    runs: dict = field(default_factory=dict)  # synth.motion.runs.RunPlanParams fields
     season: SeasonParams = field(default_factory=SeasonParams)
     beam_table: str = "hdl32e"
     record_hz: float = 100.0  # ground-truth trajectory rate

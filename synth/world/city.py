@@ -6,7 +6,7 @@ meshes, and changing one density (say, of cars) leaves the other components as t
 
 The city is built to contain what makes LiDAR relocalization hard (paper, Sec. 1): repeated
 facades and block layouts on a regular street grid (ambiguity), trees and shrubs (vegetation
-is unreliable and changes with the seasons, see ``synth/seasons.py``), parked cars (move),
+is unreliable and changes with the seasons, see ``synth/world/seasons.py``), parked cars (move),
 and open squares with few features.
 """
 
@@ -20,18 +20,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from leader.errors import ConfigError
-from synth import objects as ob
-from synth.buildings import (
+from synth.world import objects as ob
+from synth.world.buildings import (
     LayoutParams,
     LotLayout,
     building_parts,
     random_layout,
     random_style,
 )
-from synth.roads import RoadEdge, RoadNetwork, RoadParams, generate_roads
-from synth.scene import CityObject, Scene, Semantic
-from synth.shapes import merge, polyline_offsets, strip_prism
-from synth.terrain import Terrain, generate_terrain
+from synth.world.roads import RoadEdge, RoadNetwork, RoadParams, generate_roads
+from synth.world.scene import CityObject, Scene, Semantic
+from synth.world.shapes import merge, polyline_offsets, strip_prism
+from synth.world.terrain import Terrain, generate_terrain
 
 F64 = NDArray[np.float64]
 
@@ -153,7 +153,7 @@ class City:
     lots: list[Lot] = field(default_factory=list)
 
     def scene(self) -> Scene:
-        """All objects merged into one triangle soup (see :class:`synth.scene.Scene`)."""
+        """All objects merged into one triangle soup (see :class:`synth.world.scene.Scene`)."""
         return Scene.from_objects(self.objects)
 
     def objects_of(self, *semantics: Semantic) -> list[CityObject]:

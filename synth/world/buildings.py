@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from synth.shapes import Part, box
+from synth.world.shapes import Part, box
 
 F64 = NDArray[np.float64]
 SIDES = 4  # facade sides of a rectangle: 0 = +x, 1 = +y, 2 = -x, 3 = -y

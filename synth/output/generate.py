@@ -2,22 +2,23 @@
 
 Pipeline (:func:`generate`):
 
-1. the city of the preset and seed (``synth.city``), the sequences (``synth.sequences``):
+1. the city of the preset and seed (``synth.world.city``), the sequences
+   (``synth.output.sequences``):
    runs planned on the road graph (or a real ground-truth track replayed), driven by the
    MuJoCo platform, body poses recorded at ~100 Hz, frames every 1 / frame_rate_hz;
-2. per sequence its season of the city (``synth.seasons``) and a ray caster on it;
+2. per sequence its season of the city (``synth.world.seasons``) and a ray caster on it;
 3. per frame and sensor: the sensor pose along the trajectory for every column (motion
    distortion: each column at its own time, interpolated between ``SensorParams.pose_knots``
    poses per revolution, which the presets put on the 10 ms trajectory samples) -> ray cast
-   -> range noise, drop, intensity (``synth.sensor``); returns whose measured range leaves
+   -> range noise, drop, intensity (``synth.sensor.model``); returns whose measured range leaves
    (min_range + 1 mm, max_range) are dropped so every format can store them;
-4. the writers of the chosen formats (``synth.writers``).
+4. the writers of the chosen formats (``synth.output.writers``).
 
 Conventions. A frame's timestamp ``t`` (int microseconds) is the firing time of its first
 column (``SensorParams.reference = "start"``); the ground truth written for it is the EXACT
 float64 pose of the sensor at ``t`` (bit-identical to the pose the scan was simulated with):
 for the NCLT layout the pose of the sensor frame (body = sensor), for the Oxford layout the pose
-of the left lidar frame in the NED world (``synth.mounts``).
+of the left lidar frame in the NED world (``synth.motion.mounts``).
 
 Determinism, shards and resume. Frame ``k`` of sequence ``s`` draws its noise from
 ``default_rng([seed, crc32(s), k, sensor index])``: its files depend on nothing else, so
@@ -51,16 +52,17 @@ from tqdm import tqdm
 
 from leader.errors import ConfigError
 from leader.io import WriteBehind, atomic_write_text
-from synth.city import City, generate_city
-from synth.city import preset as city_preset
-from synth.mounts import compose
-from synth.presets import FORMATS, DatasetPreset, SensorMount, dataset_preset
-from synth.raycast import RaycastBackend, available_threads, make_backend
-from synth.seasons import make_season
-from synth.sensor import Scan, SensorModel
-from synth.sequences import SequencePlan, TrajectorySource, plan_sequences
-from synth.trajectory import Trajectory
-from synth.writers import DatasetWriter, FrameScans, WriterContext, make_writers
+from synth.motion.mounts import compose
+from synth.motion.trajectory import Trajectory
+from synth.output.presets import FORMATS, DatasetPreset, SensorMount, dataset_preset
+from synth.output.preview import write_previews
+from synth.output.sequences import SequencePlan, TrajectorySource, plan_sequences
+from synth.output.writers import DatasetWriter, FrameScans, WriterContext, make_writers
+from synth.sensor.model import Scan, SensorModel
+from synth.sensor.raycast import RaycastBackend, available_threads, make_backend
+from synth.world.city import City, generate_city
+from synth.world.city import preset as city_preset
+from synth.world.seasons import make_season
 
 F64 = NDArray[np.float64]
 CONFIG_FILE = "generation.json"
@@ -307,6 +309,15 @@ def write_frames(world: World, shard: tuple[int, int], threads: int | None = Non
     return written
 
 
+def write_world_previews(world: World, root: Path) -> list[Path]:
+    """The preview PNGs of ``world``, the scan one of frame 0 of the first sequence with frames."""
+    seq = next((s for s in world.sequences if s.n_frames), None)
+    frame = None if seq is None else simulate_frame(
+        world.cfg, seq, 0, _season_backend(world, seq, None), world.model)
+    title = f"{world.cfg.preset.name}, seed {world.cfg.seed}"
+    return write_previews(root, world.city, world.sequences, title, world.model, frame)
+
+
 @dataclass(frozen=True)
 class GenerationReport:
     root: Path
@@ -328,9 +339,7 @@ def generate(cfg: GenerationConfig, root: str | Path, *, shard: tuple[int, int] 
     world = build_world(cfg, root, progress)
     write_sequence_files(world)
     if preview and shard[0] == 0:
-        from synth.preview import write_previews
-
-        write_previews(world, root)
+        write_world_previews(world, root)
     frames = {s.name: s.n_frames for s in world.sequences}
     if plan_only:
         return GenerationReport(root, frames, 0)

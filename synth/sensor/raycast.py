@@ -1,4 +1,4 @@
-"""Ray casting into a :class:`synth.scene.Scene` through interchangeable backends.
+"""Ray casting into a :class:`synth.world.scene.Scene` through interchangeable backends.
 
 ``make_backend(name, scene)`` picks one from the explicit registry ``BACKENDS``:
 
@@ -44,8 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from leader.errors import GeometryError
-from synth.kernels import finish_hits_kernel, pack_rays_kernel
-from synth.scene import Scene
+from synth.sensor.kernels import finish_hits_kernel, pack_rays_kernel
+from synth.world.scene import Scene
 
 F64 = NDArray[np.float64]
 
@@ -122,7 +122,7 @@ def per_ray(o_g3: F64, n: int) -> F64:
 def finish_hits(scene: Scene, o_g3: F64, u_n3: F64, t_raw: NDArray[np.floating],
                 tri: NDArray[np.integer], max_range: float, refine: bool) -> RayHits:
     """Common tail of every backend: float64 refinement, max range, cosines (one compiled
-    pass, :func:`synth.kernels.finish_hits_kernel`)."""
+    pass, :func:`synth.sensor.kernels.finish_hits_kernel`)."""
     n = len(u_n3)
     t_n, tri_n, cos_n = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
     if scene.n_triangles == 0:

@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from synth.scene import CityObject, Semantic
-from synth.shapes import Part, box, box_z, cylinder, ellipsoid, merge
-from synth.terrain import Terrain
+from synth.world.scene import CityObject, Semantic
+from synth.world.shapes import Part, box, box_z, cylinder, ellipsoid, merge
+from synth.world.terrain import Terrain
 
 F64 = NDArray[np.float64]
 SINK = 0.3  # metres that foundations reach below the ground

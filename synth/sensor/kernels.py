@@ -17,7 +17,7 @@ _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 def finish_hits_kernel(t_raw_n, tri_n, o_g3, u_n3, normals_f3, plane_d_f, max_range, refine,
                        t_out_n, tri_out_n, cos_out_n):
     """Per ray: float64 range (refined from the hit triangle's plane when ``refine``, see
-    ``synth.raycast``), triangle id (-1: miss or beyond ``max_range``) and n . u (0 if none).
+    ``synth.sensor.raycast``), triangle id (-1: miss or beyond ``max_range``) and n . u (0 if none).
     Ray i has origin ``o_g3[i // (N / G)]``."""
     n = len(t_raw_n)
     per_origin = n // len(o_g3)
@@ -43,7 +43,7 @@ def returns_kernel(range_n, tri_n, cos_n, reflectivity_f, min_range, max_range,
                    inv_falloff, drop_probability, low_return_drop, inv_threshold,
                    dither_width, gain, uniform_2n, ray_out_m, tri_out_m, range_out_m,
                    intensity_out_m):
-    """Steps 5-6 of ``synth.sensor`` for rays whose true range lies in [min, max]: strength,
+    """Steps 5-6 of ``synth.sensor.model`` for rays whose true range lies in [min, max]: strength,
     drop (``uniform_2n[0]``), dithered 8-bit intensity (``uniform_2n[1]``). Writes the kept
     returns in ray order and returns their count."""
     m = 0

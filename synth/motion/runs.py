@@ -26,9 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from leader.errors import ConfigError, GeometryError
-from synth.platform import PlatformParams, platform_preset
-from synth.roads import component_count
-from synth.routes import (
+from synth.motion.platform import PlatformParams, platform_preset
+from synth.motion.routes import (
     LaneSpec,
     Network,
     Path2D,
@@ -44,6 +43,7 @@ from synth.routes import (
     truncate_route,
     wander_offsets,
 )
+from synth.world.roads import component_count
 
 F64 = NDArray[np.float64]
 

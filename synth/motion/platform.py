@@ -41,9 +41,9 @@ from tqdm import tqdm
 
 from leader.errors import ConfigError, LeaderError
 from leader.geometry.se3 import pose_from_xyzrpy
-from synth.routes import Path2D
-from synth.terrain import Terrain
-from synth.trajectory import Trajectory
+from synth.motion.routes import Path2D
+from synth.motion.trajectory import Trajectory
+from synth.world.terrain import Terrain
 
 F64 = NDArray[np.float64]
 

@@ -2,7 +2,7 @@
 route's centreline polyline (mitre joins, turnaround arcs, merging back onto the lane) and
 corner blending (circular fillets, so the curvature stays bounded by 1/corner_radius), plus the
 lateral wander of test runs. Offsets are positive to the RIGHT of the direction of travel
-(right-hand traffic). Route planning on the road graph is in :mod:`synth.routes`.
+(right-hand traffic). Route planning on the road graph is in :mod:`synth.motion.routes`.
 """
 
 from __future__ import annotations

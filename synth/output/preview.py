@@ -16,13 +16,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from leader.io import atomic_path
-from synth.raycast import make_backend
-from synth.scene import Scene, Semantic
+from synth.sensor.raycast import make_backend
+from synth.world.scene import Scene, Semantic
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from matplotlib.figure import Figure
 
-    from synth.generate import World
+    from synth.output.sequences import SequencePlan
+    from synth.output.writers import FrameScans
+    from synth.sensor.model import SensorModel
+    from synth.world.city import City
 
 #: RGB of every semantic class in the top view.
 SEMANTIC_RGB: dict[Semantic, tuple[float, float, float]] = {
@@ -67,36 +72,30 @@ def save_figure(fig: Figure, path: Path) -> None:
     plt.close(fig)
 
 
-def city_figure(world: World) -> Figure:
+def city_figure(city: City, sequences: Sequence[SequencePlan], title: str) -> Figure:
     import matplotlib.pyplot as plt
 
-    bounds = world.city.bounds
+    bounds = city.bounds
     extent = float(max(bounds[1, :2] - bounds[0, :2]))
-    image = semantic_top_view(world.city.scene(), bounds, max(extent / 1000.0, 0.25))
+    image = semantic_top_view(city.scene(), bounds, max(extent / 1000.0, 0.25))
     fig, ax = plt.subplots(figsize=(9, 9))
     ax.imshow(image, extent=(bounds[0, 0], bounds[1, 0], bounds[0, 1], bounds[1, 1]))
-    for seq in world.sequences:
+    for seq in sequences:
         xy = seq.trajectory.positions_n3[:, :2]
         ax.plot(xy[:, 0], xy[:, 1], lw=2.5 if seq.split == "train" else 1.0, alpha=0.8,
                 color=SPLIT_COLOURS[seq.split],
                 label=f"{seq.split} {seq.name}")
     ax.legend(loc="upper right", fontsize=7)
-    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{world.cfg.preset.name}, seed "
-           f"{world.cfg.seed}")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
     return fig
 
 
-def scan_figure(world: World) -> Figure | None:
+def scan_figure(frame: FrameScans, model: SensorModel) -> Figure:
+    """The first sensor's scan of ``frame``: top view, range and intensity images."""
     import matplotlib.pyplot as plt
 
-    from synth.generate import _season_backend, simulate_frame
-
-    seq = next((s for s in world.sequences if s.n_frames), None)
-    if seq is None:
-        return None
-    frame = simulate_frame(world.cfg, seq, 0, _season_backend(world, seq, None), world.model)
+    seq = frame.sequence
     name, scan = next(iter(frame.scans.items()))
-    model = world.model
     rows = np.argsort(np.argsort(-model.elevation_l))  # image row of every laser id
     range_img = np.full((model.table.n_lasers, model.columns), np.nan)
     inten_img = np.full_like(range_img, np.nan)
@@ -117,17 +116,21 @@ def scan_figure(world: World) -> Figure | None:
     return fig
 
 
-def write_previews(world: World, root: Path) -> list[Path]:
-    """Write the preview PNGs into ``root/preview`` and return their paths."""
+def write_previews(root: Path, city: City, sequences: Sequence[SequencePlan], title: str,
+                   model: SensorModel, frame: FrameScans | None) -> list[Path]:
+    """Write the preview PNGs into ``root/preview`` and return their paths.
+
+    ``frame``: the sample scan (the generator passes the first frame of the first sequence
+    with frames; None: no scan preview). Takes what it draws, not the generator's state, so
+    that imports run one way (generate -> preview).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     out = Path(root) / "preview"
     paths = [out / "city.png"]
-    save_figure(city_figure(world), paths[0])
-    fig = scan_figure(world)
-    if fig is not None:
-        seq = next(s for s in world.sequences if s.n_frames)
-        paths.append(out / f"scan_{seq.name}.png")
-        save_figure(fig, paths[-1])
+    save_figure(city_figure(city, sequences, title), paths[0])
+    if frame is not None:
+        paths.append(out / f"scan_{frame.sequence.name}.png")
+        save_figure(scan_figure(frame, model), paths[-1])
     return paths

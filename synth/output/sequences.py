@@ -23,14 +23,14 @@ from numpy.typing import NDArray
 from leader.data.formats import ground_truth_h5, oxford
 from leader.errors import ConfigError
 from leader.geometry.se3 import invert
-from synth.city import City
-from synth.mounts import VEHICLE_IN_BODY_XYZ, compose, translation
-from synth.npz import read_npz, write_npz
-from synth.platform import follow_trajectory, platform_preset, simulate
-from synth.presets import DatasetPreset
-from synth.roads import RoadNetwork, component_roots
-from synth.runs import RunPlanParams, plan_runs, start_time_from_name
-from synth.trajectory import Trajectory, drape_on_terrain, from_ground_truth
+from synth.motion.mounts import VEHICLE_IN_BODY_XYZ, compose, translation
+from synth.motion.platform import follow_trajectory, platform_preset, simulate
+from synth.motion.runs import RunPlanParams, plan_runs, start_time_from_name
+from synth.motion.trajectory import Trajectory, drape_on_terrain, from_ground_truth
+from synth.output.npz import read_npz, write_npz
+from synth.output.presets import DatasetPreset
+from synth.world.city import City
+from synth.world.roads import RoadNetwork, component_roots
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]

@@ -1,11 +1,11 @@
 """Route planning on the road graph, and routes turned into paths for the platform.
 
 A :class:`Route` is a walk on the road graph (node and edge sequences). It becomes a drivable
-:class:`synth.paths.Path2D` in three steps (:func:`route_to_path`): the centreline polyline of
-its edges, a lateral offset (drive on the right lane, the centre of a path, or a sidewalk;
+:class:`synth.motion.paths.Path2D` in three steps (:func:`route_to_path`): the centreline polyline
+of its edges, a lateral offset (drive on the right lane, the centre of a path, or a sidewalk;
 U-turns become arcs), and corner blending (circular fillets at the junction corners, so the
 curvature stays bounded by 1/corner_radius); the geometry of the last two lives in
-:mod:`synth.paths` (re-exported here). Offsets are positive to the RIGHT of the direction of
+:mod:`synth.motion.paths` (re-exported here). Offsets are positive to the RIGHT of the direction of
 travel (right-hand traffic).
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from leader.errors import ConfigError, GeometryError
-from synth.paths import (  # noqa: F401 (re-exported: the path half moved to synth.paths)
+from synth.motion.paths import (  # noqa: F401 (re-exported: the path half moved to synth.motion.paths)
     UTURN_DEG,
     Path2D,
     _unit,
@@ -43,7 +43,7 @@ class Edge(Protocol):
 
 
 class Network(Protocol):
-    """What planning needs from ``synth.roads.RoadNetwork``."""
+    """What planning needs from ``synth.world.roads.RoadNetwork``."""
 
     nodes_k2: np.ndarray
     edges: Sequence[Edge]

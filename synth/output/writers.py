@@ -14,7 +14,7 @@ dataset (splits, pose stats, extrinsics). Files:
   ``gps/ins.csv`` (INS poses, NED, UTM-sized, ~100 Hz), ``velodyne_left_False.h5`` (float64
   left-lidar poses) and QEOxford's ``velodyne_left_calibrateFalse.h5`` (float32);
   ``extrinsics/{velodyne_left,velodyne_right,ins}.txt``, split files, ``Oxford_pose_stats.txt``.
-  Frames (L, V, NED) are those of :mod:`synth.mounts`.
+  Frames (L, V, NED) are those of :mod:`synth.motion.mounts`.
 * ``native``: ``native/<seq>/<sensor>/<ts>.npz`` with the simulator's truth per point (S-frame
   points, intensity, laser id, column, semantic class, object id, noise-free world hit point,
   time offset from the timestamp, measured and true range), and ``native/<seq>/poses.npz``
@@ -34,11 +34,11 @@ import numpy as np
 from leader.data.formats import ground_truth_h5, nclt, oxford, pose_stats, splits
 from leader.data.specs import DatasetSpec
 from leader.errors import ConfigError
-from synth.mounts import T_ned_city, oxford_ins_poses, oxford_lidar_poses
-from synth.npz import write_npz
-from synth.presets import DatasetPreset
-from synth.sensor import Scan, SensorModel, column_arrays
-from synth.sequences import SequencePlan
+from synth.motion.mounts import T_ned_city, oxford_ins_poses, oxford_lidar_poses
+from synth.output.npz import write_npz
+from synth.output.presets import DatasetPreset
+from synth.output.sequences import SequencePlan
+from synth.sensor.model import Scan, SensorModel, column_arrays
 
 
 @dataclass(frozen=True)

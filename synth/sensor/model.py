@@ -1,6 +1,6 @@
 """A spinning multi-beam LiDAR (Velodyne HDL-32E by default) scanning a ray-cast scene.
 
-The beam geometry is data: ``synth/beams/<name>.json`` lists the elevation of every laser by
+The beam geometry is data: ``synth/sensor/beams/<name>.json`` lists the elevation of every laser by
 laser id (= firing order), the firing interval, columns per revolution, rate and range limits.
 A 16- or 64-beam sensor is a new table file (``vlp16.json`` is included), no code change.
 
@@ -47,9 +47,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from leader.errors import ConfigError
 from leader.geometry.se3 import interpolate_poses_between, invert, relative_rotvecs
-from synth.kernels import column_directions_kernel, returns_kernel
-from synth.raycast import RaycastBackend, RayHits
-from synth.scene import Scene
+from synth.sensor.kernels import column_directions_kernel, returns_kernel
+from synth.sensor.raycast import RaycastBackend, RayHits
+from synth.world.scene import Scene
 
 F64 = NDArray[np.float64]
 BEAM_DIR = Path(__file__).resolve().parent / "beams"
@@ -86,7 +86,7 @@ class BeamTable:
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> BeamTable:
-        """Load ``synth/beams/<name>.json`` (e.g. "hdl32e", "vlp16") or a JSON file path."""
+        """Load ``synth/sensor/beams/<name>.json`` (e.g. "hdl32e", "vlp16") or a JSON file path."""
         path = Path(name_or_path)
         if not path.suffix:
             path = BEAM_DIR / f"{name_or_path}.json"
@@ -337,7 +337,8 @@ class SensorModel:
         rays whose true range is in [min_range, max_range]. Two uniform draws per ray (float32:
         2^-24 resolution) decide the drop and dither the intensity (uniform, same std as
         ``intensity_noise``); survivors get Gaussian range noise. The compiled loop
-        (:func:`synth.kernels.returns_kernel`) evaluates :meth:`expected_drop_probability`."""
+        (:func:`synth.sensor.kernels.returns_kernel`) evaluates
+        :meth:`expected_drop_probability`."""
         p, n = self.params, len(hits.range_n)
         uniform_2n = rng.random((2, n), dtype=np.float32)
         ray, tri, r_true = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n)

@@ -1,11 +1,12 @@
 """Frames of the two dataset layouts: where the sensors sit and which world the files use.
 
 The simulation works in the city frame (x, y horizontal, z up) with FLU platform bodies (x
-forward, y left, z up; origin at the middle of the (rear) axle, see ``synth.platform``) and the
-sensor frame of :class:`synth.sensor.SensorModel` (x forward, y left, z up), written S below.
+forward, y left, z up; origin at the middle of the (rear) axle, see ``synth.motion.platform``)
+and the sensor frame of :class:`synth.sensor.model.SensorModel` (x forward, y left, z up),
+written S below.
 
 NCLT layout: files use the city frame and S directly (points of ``velodyne_sync`` are in S; the
-ground truth is the pose of S, see ``synth/generate.py``). The mount is the platform's
+ground truth is the pose of S, see ``synth/output/generate.py``). The mount is the platform's
 ``T_body_sensor_44``.
 
 Oxford layout (Radar RobotCar conventions, :mod:`leader.data.formats.oxford`):
@@ -31,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from leader.data.formats import oxford
 from leader.errors import ConfigError
-from synth.trajectory import FLIP_44
+from synth.motion.trajectory import FLIP_44
 
 F64 = NDArray[np.float64]
 
