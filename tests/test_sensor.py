@@ -106,6 +106,16 @@ def test_directions_follow_the_table() -> None:
     assert len(np.unique(np.round(az, 9))) == 2170
 
 
+def test_the_sensor_fires_each_laser_at_its_own_azimuth() -> None:
+    model = SensorModel("hdl32e")
+    d = model.dirs_local_cl3
+    az = np.arctan2(d[..., 1], d[..., 0])
+    turned = np.mod(az[:, 0, None] - az + np.pi, 2 * np.pi) - np.pi  # clockwise: decreasing
+    expected = 2 * np.pi * 10.0 * np.arange(32) * 1.152e-6
+    assert np.allclose(turned, expected[None, :], atol=1e-12)
+    assert np.isclose(np.degrees(expected[-1]), 0.1285, atol=1e-4)  # ~0.13 deg at 10 Hz
+
+
 def test_a_new_table_file_needs_no_code(tmp_path: Path) -> None:
     table = {"name": "toy-4", "elevation_deg": [-10.0, -5.0, 0.0, 5.0], "firing_interval_us": 2,
              "columns_per_revolution": 360, "rate_hz": 20.0, "min_range_m": 0.5,

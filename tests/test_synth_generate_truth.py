@@ -156,7 +156,9 @@ def test_static_points_of_two_frames_coincide_with_the_world(tmp_path_factory) -
             r = np.linalg.norm(ray, axis=1)
             cast = backend.cast(T[:3, 3], ray / r[:, None], unit=True).range_n
             ok = np.mean(np.abs(r - cast) <= 3 * SIGMA + Q_NCLT)
-            assert (ok > 0.995) == expect_ok, (shift, ok)
+            # ~99.5 % agree (the rest: rays re-cast along a 5 mm-quantised direction that
+            # graze an edge), ~86 % with the 10 cm error
+            assert (ok > 0.99) == expect_ok, (shift, ok)
 
 
 # ----------------------------------------------------------------------------- oxford
@@ -173,7 +175,10 @@ def test_oxford_png_and_bin_agree(oxford_root: Path) -> None:
             path = f.path.parent.parent / lidar / f.path.name
             b = oxford.read_velodyne_bin(path)
             raw = oxford.read_velodyne_png(path.with_suffix(".png"))
-            p = oxford.png_to_points(raw.ranges, raw.intensities, raw.azimuths)
+            # each laser at its firing time's azimuth (the SDK's column azimuth is up to
+            # 0.26 deg off at 20 Hz: the bin holds the points where the lasers fired)
+            p = oxford.png_to_points(raw.ranges, raw.intensities, raw.azimuths,
+                                     head_rate_hz=dataset_preset("oxford-tiny").sensor.rate_hz)
             assert len(p.points) == len(b.points) > 20_000
             dist, idx = cKDTree(b.points).query(p.points)
             assert dist.max() <= 1e-3 + 1e-5  # half the 2 mm range step (+ float32)

@@ -66,7 +66,7 @@ from synth.world.seasons import make_season
 
 F64 = NDArray[np.float64]
 CONFIG_FILE = "generation.json"
-CONFIG_VERSION = 1
+CONFIG_VERSION = 2  # 2: firing-time azimuths
 
 
 @dataclass(frozen=True)

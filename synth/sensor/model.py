@@ -7,9 +7,14 @@ A 16- or 64-beam sensor is a new table file (``vlp16.json`` is included), no cod
 One scan (:meth:`SensorModel.scan`):
 
 1. Column j (of C) fires at t0 + j / (C * rate); laser k of the column fires
-   ``k * firing_interval`` later (``time_offset_n`` reports this time). Its azimuth is
+   ``k * firing_interval`` later (``time_offset_n`` reports this time). The column's azimuth
+   (that of its first laser, the one a packet block or a png column records) is
    ``start_azimuth - 2 pi j / C`` for a clockwise sensor (``+`` for counter-clockwise), in the
-   sensor frame (x forward, y left, z up; azimuth counter-clockwise from +x).
+   sensor frame (x forward, y left, z up; azimuth counter-clockwise from +x). The head keeps
+   turning while the lasers fire: laser k is cast at the azimuth reached at its own firing
+   time, ``2 pi rate * firing_offset_k`` further on (0.13 deg for the last HDL-32E laser at
+   10 Hz), so a decoder that places each laser at the azimuth of its firing time, interpolated
+   between block azimuths, reconstructs the points exactly.
 2. The sensor pose of column j comes from ``pose_at``: a fixed 4x4 pose (no motion), a pair
    (T_start, T_end) interpolated over the revolution, or a callable t -> T_44 sampled at
    ``pose_knots`` times and interpolated in between (SLERP + linear; 0 = call it per column).
@@ -250,6 +255,8 @@ class SensorModel:
         sign = -1.0 if t.rotation == "cw" else 1.0
         self.column_azimuth_c = np.mod(np.radians(p.start_azimuth_deg) + sign * 2 * np.pi
                                        * np.arange(self.columns) / self.columns, 2 * np.pi)
+        #: Head rotation at each laser's firing time after its column's (step 1), radians.
+        self.laser_azimuth_offset_l = sign * 2 * np.pi * self.rate_hz * t.firing_offset_s_l
         self.elevation_l = np.radians(t.elevation_deg_l)
         self.dirs_local_cl3 = self._directions()
         self.dirs_local_r3 = self.dirs_local_cl3.reshape(-1, 3)
@@ -264,8 +271,8 @@ class SensorModel:
         return self.columns * self.table.n_lasers
 
     def _directions(self) -> F64:
-        """(C, L, 3) unit beam directions in the sensor frame."""
-        a = self.column_azimuth_c[:, None]
+        """(C, L, 3) unit beam directions in the sensor frame (firing-time azimuths)."""
+        a = self.column_azimuth_c[:, None] + self.laser_azimuth_offset_l[None, :]
         e = self.elevation_l[None, :]
         return np.stack(np.broadcast_arrays(np.cos(e) * np.cos(a), np.cos(e) * np.sin(a),
                                             np.sin(e)), axis=-1)
@@ -374,7 +381,8 @@ class ColumnArrays:
 
     ``ranges_lc`` metres (0 = no return), ``intensity_lc`` uint8, rows in ``laser_id_l`` order,
     ``elevation_l`` radians of the rows, ``azimuth_c`` radians (sensor frame, counter-clockwise
-    from +x), ``timestamp_c`` absolute seconds of each column's firing.
+    from +x; the column's first firing), ``timestamp_c`` absolute seconds of each column's
+    firing, ``azimuth_offset_l`` radians the head turns until each row's laser fires.
     For Oxford's reader (x = sin(a) r cos(e), y = -cos(a) r cos(e)) the column angle is
     a = azimuth_c + pi/2 (mod 2 pi), and Oxford's z offset of -0.090805 m corresponds to
     ``SensorParams(beam_origin=(0, 0, -0.090805))``.
@@ -386,6 +394,7 @@ class ColumnArrays:
     timestamp_c: F64
     elevation_l: F64
     laser_id_l: NDArray[np.int64]
+    azimuth_offset_l: F64
 
 
 def column_arrays(scan: Scan, model: SensorModel, order: str = "laser_id") -> ColumnArrays:
@@ -403,13 +412,14 @@ def column_arrays(scan: Scan, model: SensorModel, order: str = "laser_id") -> Co
     else:
         raise ConfigError(f"column_arrays: order must be 'laser_id' or 'elevation', got {order!r}")
     return ColumnArrays(ranges[rows], intensity[rows], model.column_azimuth_c.copy(),
-                        scan.t0 + model.column_time_c, model.elevation_l[rows], rows)
+                        scan.t0 + model.column_time_c, model.elevation_l[rows], rows,
+                        model.laser_azimuth_offset_l[rows])
 
 
 def points_from_columns(cols: ColumnArrays, beam_origin: ArrayLike = (0.0, 0.0, 0.0)) -> F64:
     """Inverse of :func:`column_arrays` for the returned cells (round-trip checks)."""
     e = cols.elevation_l[:, None]
-    a = cols.azimuth_c[None, :]
+    a = cols.azimuth_c[None, :] + cols.azimuth_offset_l[:, None]
     r = cols.ranges_lc
     pts = np.stack([r * np.cos(e) * np.cos(a), r * np.cos(e) * np.sin(a),
                     r * np.sin(e) * np.ones_like(a)], axis=-1)

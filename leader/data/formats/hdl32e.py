@@ -3,6 +3,11 @@
 32 lasers from -30.67 to +10.67 degrees in 4/3-degree steps (exact values (-92 + 4 k) / 3 deg),
 2 mm range resolution, range up to 100 m, about 2170 azimuth columns per revolution at 10 Hz.
 Elevations here are true elevations: positive above the horizontal plane of the sensor.
+
+Timing (the sensor manual): the 32 lasers of a firing sequence fire one after the other in laser
+id order, 1.152 us apart, and a firing sequence (one azimuth column, one packet block) takes
+46.08 us; the head keeps turning meanwhile, so laser k sits k * 1.152 us of rotation after the
+column's azimuth (0.13 deg for the last laser at 10 Hz).
 """
 
 from __future__ import annotations
@@ -26,3 +31,8 @@ MAX_RANGE_M = 100.0
 BASE_TO_FIRE_HEIGHT_M = 0.090805
 SCAN_RATE_HZ = 10.0
 COLUMNS_PER_REVOLUTION = 2170
+LASER_FIRING_INTERVAL_S = 1.152e-6
+FIRING_SEQUENCE_S = 46.08e-6
+#: Firing time of each laser id after the start of its firing sequence, seconds.
+FIRING_OFFSETS_S_BY_LASER_ID = np.arange(N_LASERS) * LASER_FIRING_INTERVAL_S
+FIRING_OFFSETS_S_BY_LASER_ID.setflags(write=False)

@@ -174,15 +174,19 @@ def write_velodyne_png(
     atomic_write_bytes(path, png.encode_gray8(image))
 
 
-def png_ray_directions(azimuths: ArrayLike) -> F64:
+def png_ray_directions(azimuths: ArrayLike, head_rate_hz: float = 0.0) -> F64:
     """Unit ray directions (32, C, 3) of the png rows in the Oxford (z-down) sensor frame.
 
     d = (sin(a) cos(e), -cos(a) cos(e), sin(e)); a point is r d + (0, 0, -0.090805).
+    ``head_rate_hz`` 0 (the SDK): every laser of a column at the column's azimuth; a spin rate:
+    each laser at the azimuth the head reached at its firing time (laser k fires k * 1.152 us
+    after the column's first laser; the png angle grows with time).
     """
-    a = np.asarray(azimuths, dtype=np.float64)[None, :]
+    turn_l = 2 * np.pi * head_rate_hz * hdl32e.FIRING_OFFSETS_S_BY_LASER_ID[PNG_ROW_LASER_IDS]
+    a = np.asarray(azimuths, dtype=np.float64)[None, :] + turn_l[:, None]
     e = PNG_ROW_ANGLES_RAD[:, None]
     return np.stack([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e),
-                     np.broadcast_to(np.sin(e), (len(e), a.shape[1]))], axis=-1)
+                     np.broadcast_to(np.sin(e), a.shape)], axis=-1)
 
 
 #: Origin of every ray: the firing centre sits above the base (z is down).
@@ -195,8 +199,12 @@ def png_to_points(
     azimuths: ArrayLike,
     *,
     min_range: float = hdl32e.MIN_RANGE_M,
+    head_rate_hz: float = 0.0,
 ) -> Scan:
     """Points of a raw scan where range > ``min_range``, row-major (row 0 first).
+
+    ``head_rate_hz``: 0 places every laser at its column's azimuth (the SDK's conversion);
+    the spin rate places each at its firing time's azimuth (see :func:`png_ray_directions`).
 
     Returns float64 points, uint8 intensities and the HDL-32E laser id of each point's row.
     """
@@ -207,7 +215,8 @@ def png_to_points(
                            f"shape (32, C), C = {np.size(azimuths)} azimuths",
                            f"{r.shape} and {np.shape(intensities)}")
     valid = r > min_range
-    pts = PNG_RAY_ORIGIN + r[valid][:, None] * png_ray_directions(azimuths)[valid]
+    dirs = png_ray_directions(azimuths, head_rate_hz)[valid]
+    pts = PNG_RAY_ORIGIN + r[valid][:, None] * dirs
     rows = np.broadcast_to(PNG_ROW_LASER_IDS[:, None], r.shape)[valid]
     return Scan(pts, np.asarray(intensities, dtype=np.uint8)[valid], rows.copy())
 
