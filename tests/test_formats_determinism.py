@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from leader.data.formats import base, ground_truth_h5, nclt, oxford, pose_stats, splits
+from leader.data.formats import base, ground_truth_h5, hdl32e_pcap, nclt, oxford, pose_stats, splits
 from leader.geometry import se3
 
 
@@ -26,6 +26,10 @@ def write_everything(root: Path) -> None:
     oxford.write_velodyne_png(root / "ox.png", rng.uniform(0, 120, (32, 300)),
                               rng.integers(0, 256, (32, 300)), rng.uniform(0, 6.28, 300),
                               ts[0] + np.arange(300))
+    firings = hdl32e_pcap.Firings(ts[0] + 46 * np.arange(300), np.linspace(0, 50, 300),
+                                  rng.uniform(0, 120, (32, 300)),
+                                  rng.integers(0, 256, (32, 300)).astype(np.uint8))
+    hdl32e_pcap.write_pcap(root / "hdl32e.pcap", [hdl32e_pcap.encode_packets(firings)])
     oxford.write_timestamps(root / "velodyne_left.timestamps", ts)
     oxford.write_ins_csv(root / "ins.csv", ts, poses)
     ground_truth_h5.write_sgloc_h5(root / "sgloc.h5", ts, poses)
@@ -39,6 +43,6 @@ def test_writers_are_byte_deterministic(tmp_path):
     time.sleep(1.1)  # HDF5 object timestamps have a 1 s resolution
     write_everything(tmp_path / "b")
     names = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert len(names) == 11 and names == sorted(p.name for p in (tmp_path / "b").iterdir())
+    assert len(names) == 12 and names == sorted(p.name for p in (tmp_path / "b").iterdir())
     for name in names:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
