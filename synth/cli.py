@@ -10,23 +10,24 @@ from typing import Annotated
 
 import typer
 
-PresetOpt = Annotated[str, typer.Option(
+PresetOpt = Annotated[str | None, typer.Option(
     help="Dataset preset: [bold]nclt-tiny[/], nclt-small, nclt-paper, oxford-tiny, "
-         "oxford-small, oxford-paper (see [cyan]leader synth-presets[/]).",
-    show_default=False)]
+         "oxford-small, oxford-paper (see [cyan]leader synth-presets[/]). Required unless "
+         "--from-pcap.", show_default=False)]
 OutOpt = Annotated[Path, typer.Option(
     help="Dataset root to write (created; an interrupted generation resumes here).",
     show_default=False)]
 
 
 def synth_command(
-    preset: PresetOpt,
     out: OutOpt,
+    preset: PresetOpt = None,
     seed: Annotated[int, typer.Option(
         help="Seed of the city, the runs and every frame's noise.")] = 0,
     format: Annotated[str | None, typer.Option(
         "--format", help="Comma-separated formats: the preset's layout ([bold]nclt[/] or "
-        "[bold]oxford[/]) and/or [bold]native[/] (per-point simulator truth). Default: the "
+        "[bold]oxford[/]), [bold]native[/] (per-point simulator truth) and/or [bold]pcap[/] "
+        "(HDL-32E UDP data packets, one pcap per sequence and sensor). Default: the "
         "layout.")] = None,
     shard: Annotated[str | None, typer.Option(
         help="Generate only shard [bold]i/n[/] of the frames (k % n == i of every sequence), "
@@ -60,10 +61,26 @@ def synth_command(
     plan_only: Annotated[bool, typer.Option(
         help="Plan, drive and write the sequence files only (then run the shards).")] = False,
     progress: Annotated[bool, typer.Option(help="Progress bars.")] = True,
+    from_pcap: Annotated[Path | None, typer.Option(
+        "--from-pcap", exists=True, dir_okay=False, help="Instead of generating: rebuild "
+        "[cyan]<out>/velodyne_sync/<utime>.bin[/] scans from the revolutions of an HDL-32E "
+        "pcap (e.g. one written by [bold]--format pcap[/]).")] = None,
+    cut_azimuth: Annotated[float | None, typer.Option(
+        help="With --from-pcap: packet azimuth (deg) where a revolution starts (default: "
+        "the first block's).")] = None,
 ) -> None:
     """Generate a synthetic LiDAR dataset (NCLT or Oxford layout) with exact ground truth."""
     from rich.console import Console
 
+    if from_pcap is not None:
+        from synth.output.packets import rebuild_sync_scans
+
+        paths = rebuild_sync_scans(from_pcap, out, cut_azimuth, progress)
+        Console(stderr=True).print(f"[bold green]{from_pcap.name}[/] -> {out}/velodyne_sync: "
+                                   f"{len(paths)} scans")
+        return
+    if preset is None:
+        raise typer.BadParameter("give --preset (or --from-pcap)", param_hint="--preset")
     from synth.output.generate import generate, make_config, parse_shard
     from synth.output.sequences import TrajectorySource
 

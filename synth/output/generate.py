@@ -27,7 +27,9 @@ bytes, and a rerun skips frames whose files all exist (atomic writes: existing =
 Sequence- and dataset-level files (trajectory cache, ground truth, splits, stats, extrinsics,
 ``generation.json``) are deterministic from the plan and written by EVERY shard (identical
 bytes; existing ones are kept), so each shard's output is a readable dataset and the union of
-all shards is the complete one. ``generation.json`` records the resolved configuration; a root
+all shards is the complete one. Packet streams (``velodyne_hits.bin``, pcap) are written per
+frame as pieces and assembled by whichever shard finds every piece there
+(:mod:`synth.output.streams`). ``generation.json`` records the resolved configuration; a root
 generated with another configuration is refused. On a cluster: one ``plan_only`` run drives the
 runs and caches the trajectories, then the job array runs ``--shard i/n`` (each shard alone
 would also drive them, identically, on identical machines).
@@ -54,7 +56,13 @@ from leader.errors import ConfigError
 from leader.io import WriteBehind, atomic_write_text
 from synth.motion.mounts import compose
 from synth.motion.trajectory import Trajectory
-from synth.output.presets import FORMATS, DatasetPreset, SensorMount, dataset_preset
+from synth.output.presets import (
+    ANY_LAYOUT_FORMATS,
+    FORMATS,
+    DatasetPreset,
+    SensorMount,
+    dataset_preset,
+)
 from synth.output.preview import write_previews
 from synth.output.sequences import SequencePlan, TrajectorySource, plan_sequences
 from synth.output.writers import DatasetWriter, FrameScans, WriterContext, make_writers
@@ -66,7 +74,7 @@ from synth.world.seasons import make_season
 
 F64 = NDArray[np.float64]
 CONFIG_FILE = "generation.json"
-CONFIG_VERSION = 2  # 2: firing-time azimuths
+CONFIG_VERSION = 2  # 2: firing-time azimuths, velodyne_hits.bin, pcap
 
 
 @dataclass(frozen=True)
@@ -130,7 +138,7 @@ def make_config(preset: str | DatasetPreset, seed: int = 0, **options: object) -
         given["trajectory"] = _trajectory_source(given["trajectory"])
     overrides = {k: (str(v) if isinstance(v, Path) else _jsonable(v)) for k, v in given.items()}
     cfg = GenerationConfig(p, seed, overrides=overrides, **given)  # type: ignore[arg-type]
-    allowed = (p.layout, "native")
+    allowed = (p.layout, *ANY_LAYOUT_FORMATS)
     bad = [f for f in cfg.resolved_formats if f not in allowed]
     if bad:
         raise ConfigError(f"format: preset {p.name} (the {p.layout} layout) writes "
@@ -343,12 +351,21 @@ def generate(cfg: GenerationConfig, root: str | Path, *, shard: tuple[int, int] 
     frames = {s.name: s.n_frames for s in world.sequences}
     if plan_only:
         return GenerationReport(root, frames, 0)
+    writers, sequences = world.writers, world.sequences
     if workers <= 1:
         n = write_frames(world, shard, progress=progress)
     else:
         del world  # the workers build their own
         n = _pool(cfg, root, shard, workers, progress)
+    finish_sequences(writers, sequences)
     return GenerationReport(root, frames, n)
+
+
+def finish_sequences(writers: list[DatasetWriter], sequences: list[SequencePlan]) -> None:
+    """Sequence files made of every frame (packet streams), once all frames exist."""
+    for seq in sequences:
+        for w in writers:
+            w.finish_sequence(seq)
 
 
 def _worker(args: tuple[GenerationConfig, str, tuple[int, int], int, bool, int]) -> int:

@@ -46,7 +46,9 @@ from synth.world.seasons import SeasonParams
 F64 = NDArray[np.float64]
 
 LAYOUTS = ("nclt", "oxford")
-FORMATS = ("nclt", "oxford", "native")
+FORMATS = ("nclt", "oxford", "native", "pcap")
+#: Formats every layout can add to its own.
+ANY_LAYOUT_FORMATS = ("native", "pcap")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,8 @@ three levels (:class:`DatasetWriter`): per frame (scans), per sequence (ground t
 dataset (splits, pose stats, extrinsics). Files:
 
 * ``nclt``: ``<seq>/velodyne_sync/<utime>.bin`` (points in the sensor frame S, 5 mm),
+  ``<seq>/velodyne_hits.bin`` (the same points as packets, one per HDL-32E data packet: 12
+  columns, stamped with the packet's first firing, as the NCLT devkit reads them),
   ``<seq>/groundtruth_<seq>.csv`` (sensor poses at every trajectory sample, ~100 Hz),
   ``<seq>/velodyne_left_False.h5`` (sensor poses at the scan timestamps), ``train_split.txt``,
   ``valid_split.txt``, ``NCLT_pose_stats.txt``. Body = sensor (the spec's convention).
@@ -15,6 +17,8 @@ dataset (splits, pose stats, extrinsics). Files:
   left-lidar poses) and QEOxford's ``velodyne_left_calibrateFalse.h5`` (float32);
   ``extrinsics/{velodyne_left,velodyne_right,ins}.txt``, split files, ``Oxford_pose_stats.txt``.
   Frames (L, V, NED) are those of :mod:`synth.motion.mounts`.
+* ``pcap`` (any layout): ``<seq dir>/<sensor>.pcap``, every frame's revolution as HDL-32E
+  data packets in Ethernet/IPv4/UDP frames (:mod:`synth.output.packets`).
 * ``native``: ``native/<seq>/<sensor>/<ts>.npz`` with the simulator's truth per point (S-frame
   points, intensity, laser id, column, semantic class, object id, noise-free world hit point,
   time offset from the timestamp, measured and true range), and ``native/<seq>/poses.npz``
@@ -31,13 +35,15 @@ from typing import Protocol
 
 import numpy as np
 
-from leader.data.formats import ground_truth_h5, nclt, oxford, pose_stats, splits
+from leader.data.formats import ground_truth_h5, hdl32e_pcap, nclt, oxford, pose_stats, splits
 from leader.data.specs import DatasetSpec
 from leader.errors import ConfigError
 from synth.motion.mounts import T_ned_city, oxford_ins_poses, oxford_lidar_poses
 from synth.output.npz import write_npz
+from synth.output.packets import hits_packets, scan_packets
 from synth.output.presets import DatasetPreset
 from synth.output.sequences import SequencePlan
+from synth.output.streams import FrameStream
 from synth.sensor.model import Scan, SensorModel, column_arrays
 
 
@@ -68,6 +74,9 @@ class DatasetWriter(Protocol):
 
     def write_dataset(self, seqs: list[SequencePlan]) -> None: ...
 
+    def finish_sequence(self, seq: SequencePlan) -> None:
+        """After the frames: assemble sequence files from per-frame pieces (if all exist)."""
+
 
 def _write_splits_and_stats(ctx: WriterContext, seqs: list[SequencePlan],
                             poses_of: Callable[[SequencePlan], np.ndarray]) -> None:
@@ -92,13 +101,24 @@ class NcltWriter:
                               f"{ctx.preset.layout} layout")
         self.ctx, self.mount = ctx, ctx.preset.mounts[0]
 
+    def hits(self, seq: SequencePlan) -> FrameStream:
+        return FrameStream(self.ctx.spec.sequence_dir(self.ctx.root, seq.name)
+                           / nclt.hits_path("", seq.name).name)
+
     def frame_files(self, seq: SequencePlan, k: int) -> list[Path]:
-        return [self.ctx.spec.scan_path(self.ctx.root, seq.name, int(seq.frame_times_us[k]))]
+        t = int(seq.frame_times_us[k])
+        return [self.ctx.spec.scan_path(self.ctx.root, seq.name, t),
+                *self.hits(seq).frame_files(t)]
 
     def write_frame(self, frame: FrameScans) -> None:
-        scan = frame.scans[self.mount.name]
-        nclt.write_velodyne_sync(self.frame_files(frame.sequence, frame.index)[0],
+        scan, t = frame.scans[self.mount.name], frame.time_us
+        nclt.write_velodyne_sync(self.ctx.spec.scan_path(self.ctx.root, frame.sequence.name, t),
                                  scan.points_n3, scan.intensity_n, scan.laser_id_n)
+        nclt.write_velodyne_hits(self.hits(frame.sequence).piece(t),
+                                 hits_packets(scan, self.ctx.model, t))
+
+    def finish_sequence(self, seq: SequencePlan) -> None:
+        self.hits(seq).assemble(seq.frame_times_us.tolist())
 
     def write_sequence(self, seq: SequencePlan) -> None:
         spec, root, T_bs = self.ctx.spec, self.ctx.root, self.mount.T_body_sensor_44
@@ -194,6 +214,41 @@ class OxfordWriter:
                                     oxford.EXTRINSICS_XYZRPY[name])
         _write_splits_and_stats(self.ctx, seqs, self.left_poses)
 
+    def finish_sequence(self, seq: SequencePlan) -> None:
+        del seq  # every file is complete when written
+
+
+# ----------------------------------------------------------------------------- pcap
+class PcapWriter:
+    """HDL-32E data packets of every mount, one pcap per sequence and sensor (any layout)."""
+
+    def __init__(self, ctx: WriterContext) -> None:
+        self.ctx = ctx
+
+    def stream(self, seq: SequencePlan, sensor: str) -> FrameStream:
+        path = self.ctx.spec.sequence_dir(self.ctx.root, seq.name) / f"{sensor}.pcap"
+        return FrameStream(path, hdl32e_pcap.pcap_header())
+
+    def frame_files(self, seq: SequencePlan, k: int) -> list[Path]:
+        t = int(seq.frame_times_us[k])
+        return [p for m in self.ctx.preset.mounts for p in self.stream(seq, m.name).frame_files(t)]
+
+    def write_frame(self, frame: FrameScans) -> None:
+        for m in self.ctx.preset.mounts:
+            packets = scan_packets(frame.scans[m.name], self.ctx.model, frame.time_us)
+            hdl32e_pcap.write_pcap(self.stream(frame.sequence, m.name).piece(frame.time_us),
+                                   [packets])
+
+    def write_sequence(self, seq: SequencePlan) -> None:
+        del seq  # the packets are the frames'
+
+    def write_dataset(self, seqs: list[SequencePlan]) -> None:
+        del seqs
+
+    def finish_sequence(self, seq: SequencePlan) -> None:
+        for m in self.ctx.preset.mounts:
+            self.stream(seq, m.name).assemble(seq.frame_times_us.tolist())
+
 
 # ----------------------------------------------------------------------------- native
 class NativeWriter:
@@ -238,11 +293,15 @@ class NativeWriter:
     def write_dataset(self, seqs: list[SequencePlan]) -> None:
         del seqs  # nothing dataset-wide: the split files belong to the layout's format
 
+    def finish_sequence(self, seq: SequencePlan) -> None:
+        del seq
+
 
 WRITERS: dict[str, Callable[[WriterContext], DatasetWriter]] = {
     "nclt": NcltWriter,
     "oxford": OxfordWriter,
     "native": NativeWriter,
+    "pcap": PcapWriter,
 }
 
 
