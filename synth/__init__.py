@@ -7,7 +7,7 @@
 * :mod:`synth.motion`: how the sensor moves: routes and paths on the road graph, the MuJoCo
   platform, trajectories, planned runs, and where the sensors are mounted;
 * :mod:`synth.output`: what is written: dataset presets, the sequences of a dataset, the format
-  writers, previews and the generation driver;
+  writers, the sensor's packets (pcap, velodyne_hits), previews and the generation driver;
 * :mod:`synth.cli`: the ``leader synth`` commands.
 
 Imports run one way: ``world`` imports nothing else of ``synth``; ``sensor`` and ``motion``

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from leader.errors import ConfigError, GeometryError
-from synth.motion.paths import (  # noqa: F401 (re-exported: the path half moved to synth.motion.paths)
+from synth.motion.paths import (  # noqa: F401 (re-exported: the path half moved there)
     UTURN_DEG,
     Path2D,
     _unit,
