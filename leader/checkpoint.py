@@ -34,10 +34,19 @@ class Checkpoint:
     scene_center: np.ndarray  # (3,) float64
     state_dict: dict[str, torch.Tensor]
     extra: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None  # the file it was read from (named in errors)
 
     def build_model(self, device: torch.device | str = "cpu") -> LeaderNet:
+        """The network with the saved weights; CheckpointError when they do not fit it."""
         model = LeaderNet(self.network)
-        model.load_state_dict(self.state_dict)
+        try:
+            model.load_state_dict(self.state_dict)
+        except RuntimeError as err:  # torch reports shape and key mismatches this way
+            lines = [ln.strip() for ln in str(err).splitlines()[1:] if ln.strip()]
+            more = f" (and {len(lines) - 2} more)" if len(lines) > 2 else ""
+            raise CheckpointError(f"{self.path or '<checkpoint>'}: field 'state_dict': expected "
+                                  f"weights of the saved network config, got "
+                                  f"{'; '.join(lines[:2])}{more}") from err
         return model.to(device).eval()
 
 
@@ -82,4 +91,5 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
         scene_center=np.asarray(payload["scene_center"], dtype=np.float64),
         state_dict=payload["state_dict"],
         extra=payload.get("extra", {}),
+        path=path,
     )

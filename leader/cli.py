@@ -6,6 +6,7 @@ table; heavy imports happen inside the commands so that ``leader --help`` stays 
 
 from __future__ import annotations
 
+from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
@@ -18,7 +19,7 @@ from synth.cli import synth_command, synth_presets_command
 
 app = typer.Typer(
     name="leader",
-    help="LEADER LiDAR relocalization: synthetic data, training, evaluation.",
+    help="LEADER LiDAR relocalization: dataset checks, synthetic data, training, evaluation.",
     no_args_is_help=True,
     add_completion=False,
     rich_markup_mode="rich",
@@ -27,9 +28,64 @@ console = Console(stderr=True)
 app.command("synth")(synth_command)
 app.command("synth-presets")(synth_presets_command)
 
+# Choices as enums, so typer rejects a typo with the list of valid values before any work
+# starts; tests/test_cli.py checks that each equals the library registry it mirrors (kept
+# literal here so that `leader --help` does not import torch).
+def _choices(name: str, *values: str) -> type[Enum]:
+    """A str Enum whose members are named by their values (what typer lists in --help)."""
+    return Enum(name, {v: v for v in values}, type=str)
+
+
+Preset = _choices("Preset", "full", "tiny")
+Loss = _choices("Loss", "trr", "mean", "matching")
+Schedule = _choices("Schedule", "step", "cosine")
+Center = _choices("Center", "public", "mean")
+Rectifier = _choices("Rectifier", "patchwork", "none")
+Solver = _choices("Solver", "sc2pcr", "ransac")
+Split = _choices("Split", "train", "test")
+
+
+def _device(name: str) -> str:
+    """Callback: the device must exist on this machine (clear error, no CUDA traceback)."""
+    from leader.device import resolve_device
+    from leader.errors import ConfigError
+
+    try:
+        resolve_device(name)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err)) from err
+    return name
+
+
+def _positive(value: float) -> float:
+    """Callback: a finite number > 0."""
+    if not (value > 0 and value != float("inf")):
+        raise typer.BadParameter(f"expected a finite number > 0, got {value}")
+    return value
+
+
+def _fraction(value: float) -> float:
+    """Callback: a number in (0, 1]."""
+    if not 0 < value <= 1:
+        raise typer.BadParameter(f"expected a number in (0, 1], got {value}")
+    return value
+
+
+def _yaw(value: str) -> str:
+    from leader.errors import ConfigError
+    from leader.eval.workflow import parse_yaw
+
+    try:
+        return parse_yaw(value)
+    except ConfigError as err:
+        raise typer.BadParameter(str(err)) from err
+
+
 DatasetOpt = Annotated[str, typer.Option(help="Dataset spec name (datasets/*.toml) or path.")]
 RootOpt = Annotated[Path, typer.Option(help="Dataset root folder.", exists=True,
                                        file_okay=False)]
+DeviceOpt = Annotated[str, typer.Option(help="Torch device: cpu | cuda | cuda:N.",
+                                        callback=_device)]
 
 
 @app.command()
@@ -47,29 +103,78 @@ def info() -> None:
     console.print("datasets: " + ", ".join(sorted(REGISTRY)))
 
 
+@app.command("check")
+def check_command(
+    root: Annotated[Path, typer.Argument(help="Dataset root folder.", exists=True,
+                                         file_okay=False)],
+    dataset: DatasetOpt,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Write every finding as JSON.",
+                                                  dir_okay=False)] = None,
+    plot: Annotated[Path | None, typer.Option(
+        help="Write a PNG of the trajectories by split, flagged frames marked.",
+        dir_okay=False)] = None,
+    deep: Annotated[bool, typer.Option(
+        help="Parse every scan and the raw pose / packet files (default: sizes, a sample).")
+                    ] = False,
+    max_test_distance: Annotated[float, typer.Option(
+        help="Flag test frames farther than this (m) from every training pose.",
+        callback=_positive)] = 5.0,
+    ground_truth_only: Annotated[bool, typer.Option(
+        help="A copy without scans (e.g. the SGLoc ground-truth release).")] = False,
+    sequence: Annotated[list[str] | None, typer.Option(
+        help="Check these sequences (repeat; default: the split files').")] = None,
+    show_info: Annotated[bool, typer.Option(help="List the statistics lines too.")] = False,
+    progress: Annotated[bool, typer.Option(help="Progress bar.")] = True,
+) -> None:
+    """Validate a dataset copy against its spec; exit 1 on errors (warnings are listed)."""
+    from leader.check import CheckConfig, run_check
+    from leader.check.plot import plot_check
+    from leader.check.render import print_check_report
+    from leader.data.specs import load_spec
+
+    config = CheckConfig(deep=deep, ground_truth_only=ground_truth_only,
+                         sequences=tuple(sequence or ()),
+                         max_test_distance_m=max_test_distance, progress=progress)
+    report = run_check(load_spec(dataset), root, config)
+    print_check_report(report, Console(), show_info)
+    if json_out is not None:
+        report.write_json(json_out)
+        console.print(f"findings: {json_out}")
+    if plot is not None:
+        plot_check(report, plot)
+        console.print(f"trajectories: {plot}")
+    if not report.ok:
+        raise typer.Exit(1)
+
+
 @app.command("train")
 def train_command(
     dataset: DatasetOpt,
     root: RootOpt,
     out: Annotated[Path, typer.Option(help="Run folder (resumes when it holds a state).")],
-    preset: Annotated[str, typer.Option(help="Model preset: full | tiny.")] = "full",
-    loss: Annotated[str, typer.Option(help="trr | mean | matching.")] = "trr",
-    epochs: int = 50,
-    batch_size: int = 25,
-    lr: float = 1e-3,
-    lr_gamma: Annotated[float, typer.Option(help="Per-epoch decay (schedule step).")] = 0.9,
-    schedule: Annotated[str, typer.Option(help="step (paper) | cosine (warm-up + cosine).")
-                        ] = "step",
-    warmup_steps: Annotated[int, typer.Option(help="Warm-up steps (schedule cosine).")] = 0,
+    preset: Annotated[Preset, typer.Option(help="Model preset.")] = Preset.full,
+    loss: Annotated[Loss, typer.Option(help="Training loss.")] = Loss.trr,
+    epochs: Annotated[int, typer.Option(min=1)] = 50,
+    batch_size: Annotated[int, typer.Option(min=1)] = 25,
+    lr: Annotated[float, typer.Option(callback=_positive)] = 1e-3,
+    lr_gamma: Annotated[float, typer.Option(help="Per-epoch decay (schedule step).",
+                                            callback=_fraction)] = 0.9,
+    schedule: Annotated[Schedule, typer.Option(help="step (paper) | cosine (warm-up + cosine).")
+                        ] = Schedule.step,
+    warmup_steps: Annotated[int, typer.Option(help="Warm-up steps (schedule cosine).",
+                                              min=0)] = 0,
     seed: int = 20,
-    max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).")] = 0,
-    every: Annotated[int, typer.Option(help="Use every n-th training frame.")] = 1,
-    coordinate_scale: Annotated[float, typer.Option(help="Metres per network unit.")] = 1.0,
-    center: Annotated[str, typer.Option(help="Scene centre: public | mean.")] = "public",
-    rectifier: Annotated[str, typer.Option(help="patchwork | none.")] = "patchwork",
+    max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).",
+                                           min=0)] = 0,
+    every: Annotated[int, typer.Option(help="Use every n-th training frame.", min=1)] = 1,
+    coordinate_scale: Annotated[float, typer.Option(help="Metres per network unit.",
+                                                    callback=_positive)] = 1.0,
+    center: Annotated[Center, typer.Option(help="Scene centre.")] = Center.public,
+    rectifier: Annotated[Rectifier, typer.Option(help="Ground rectifier.")] = Rectifier.patchwork,
     augment_copies: Annotated[int, typer.Option(
-        help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.")] = 0,
-    device: str = "cpu",
+        help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.",
+        min=0)] = 0,
+    device: DeviceOpt = "cpu",
 ) -> None:
     """Train LEADER on the training split of a dataset (paper defaults)."""
     from dataclasses import replace
@@ -81,12 +186,12 @@ def train_command(
     from leader.train.workflow import DataConfig, train_on_dataset
 
     spec = load_spec(dataset)
-    config = TrainConfig(preset=preset, loss=loss, epochs=epochs, batch_size=batch_size, lr=lr,
-                         lr_gamma=lr_gamma, schedule=schedule, warmup_steps=warmup_steps,
-                         seed=seed, coordinate_scale=coordinate_scale, device=device,
-                         max_steps=max_steps)
-    pre = replace(preprocess_config_for(spec), rectifier=rectifier)
-    data = DataConfig(every=every, center_mode=center,
+    config = TrainConfig(preset=preset.value, loss=loss.value, epochs=epochs,
+                         batch_size=batch_size, lr=lr, lr_gamma=lr_gamma,
+                         schedule=schedule.value, warmup_steps=warmup_steps, seed=seed,
+                         coordinate_scale=coordinate_scale, device=device, max_steps=max_steps)
+    pre = replace(preprocess_config_for(spec), rectifier=rectifier.value)
+    data = DataConfig(every=every, center_mode=center.value,
                       augment=AugmentConfig(copies=augment_copies))
     result = train_on_dataset(spec, root, out, config, data, pre)
     console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
@@ -100,21 +205,24 @@ def eval_command(
     dataset: DatasetOpt,
     root: RootOpt,
     out: Annotated[Path | None, typer.Option(help="Write errors.csv, summary, plots.")] = None,
-    split: str = "test",
-    every: int = 1,
-    limit: int = 0,
-    solver: Annotated[str, typer.Option(help="sc2pcr | ransac.")] = "sc2pcr",
-    yaw: Annotated[str, typer.Option(help="Turn scans: none | random | <degrees>.")] = "none",
+    split: Annotated[Split, typer.Option(help="Split to evaluate.")] = Split.test,
+    every: Annotated[int, typer.Option(help="Use every n-th frame.", min=1)] = 1,
+    limit: Annotated[int, typer.Option(help="At most this many frames (0: all).", min=0)] = 0,
+    solver: Annotated[Solver, typer.Option(help="Pose solver.")] = Solver.sc2pcr,
+    yaw: Annotated[str, typer.Option(help="Turn scans: none | random | <degrees>.",
+                                     callback=_yaw)] = "none",
     seed: int = 0,
     phase_passes: Annotated[int, typer.Option(
         help="Encode each scan at K sub-grid phase offsets and solve once on the pooled "
-             "correspondences (K x the network time).")] = 1,
+             "correspondences (K x the network time).", min=1)] = 1,
+    device: DeviceOpt = "cpu",
 ) -> None:
     """Relocalize every frame of a split and report the pose errors."""
     from leader.data.specs import load_spec
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
 
-    config = EvalConfig(split, every, limit, solver, yaw, seed, phase_passes)
+    config = EvalConfig(split.value, every, limit, solver.value, yaw, seed, phase_passes,
+                        device)
     report = evaluate_checkpoint(checkpoint, load_spec(dataset), root, out, config)
     print_report(report.per_sequence | {"all": report.overall})
 
@@ -125,7 +233,8 @@ def demo(
         "runs/demo"),
     preset: Annotated[str, typer.Option(help="Synthetic dataset preset.")] = "nclt-tiny",
     seed: int = 0,
-    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.")] = 50,
+    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.",
+                                        min=1)] = 50,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
@@ -144,13 +253,16 @@ def print_report(metrics: dict) -> None:
     """A rich table of PoseMetrics by sequence."""
     table = Table(title="relocalization errors")
     for col in ("sequence", "frames", "mean m", "median m", "mean deg", "median deg",
-                "<0.5 m", "<1 m", "failures"):
+                "<0.5 m", "<1 m", "p99 m", "p99 deg", "xy mean m", "xy median m",
+                "yaw mean deg", "failures"):
         table.add_column(col, justify="right")
     for name, m in metrics.items():
         table.add_row(name, str(m.frames), f"{m.mean_translation_m:.3f}",
                       f"{m.median_translation_m:.3f}", f"{m.mean_rotation_deg:.2f}",
                       f"{m.median_rotation_deg:.2f}", f"{100 * m.within_m['0.5']:.1f}%",
-                      f"{100 * m.within_m['1']:.1f}%", str(m.failures))
+                      f"{100 * m.within_m['1']:.1f}%", f"{m.p99_translation_m:.2f}",
+                      f"{m.p99_rotation_deg:.2f}", f"{m.mean_xy_m:.3f}", f"{m.median_xy_m:.3f}",
+                      f"{m.mean_yaw_deg:.2f}", str(m.failures))
     Console().print(table)
 
 

@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from leader.checkpoint import load_checkpoint
 from leader.config import ProjectionConfig
+from leader.device import synchronize
 from leader.errors import ConfigError
 from leader.geometry.cylindrical import unproject
 from leader.geometry.se3 import rot_z
@@ -130,6 +131,7 @@ class Relocalizer:
             scans = preprocess_turns(points_xyzi, self.preprocess, turns)
         with timer("network"):  # encode -> regress
             outs = [regress(self.model, s) for s in scans]
+            synchronize(self.model.device)  # CUDA runs asynchronously: time the work here
         with timer("select"):  # eq. inv_proj (in the frame of pass 0), then eq. selection
             coords_m3, local_m3, world_m3, u_m = self._correspondences(outs, turns)
             selected = select_reliable(u_m, self.inference.select_ratio,

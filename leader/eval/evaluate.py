@@ -7,7 +7,7 @@ import csv
 import io
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -17,14 +17,16 @@ from tqdm import tqdm
 from leader.data.sequence import Frame
 from leader.data.specs import DatasetSpec
 from leader.errors import PoseError
-from leader.eval.metrics import PoseMetrics, compute_metrics
+from leader.eval.metrics import PoseMetrics, compute_metrics, planar_errors
 from leader.eval.plots import plot_trajectory
 from leader.eval.yaw import scene_residuals
-from leader.geometry.se3 import pose_error
+from leader.geometry.se3 import matrix_to_quaternion, pose_error
 from leader.io import atomic_write_text
 from leader.relocalizer import Relocalizer
 
 ScanTransform = Callable[[NDArray[np.float64], Frame], NDArray[np.float64]]
+#: The stages of Relocalizer.predict timed separately (errors.csv columns <stage>_ms).
+TIMED_STAGES = ("preprocess", "network", "select", "solve")
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,16 @@ class FrameResult:
     # Median distance of the selected (reliable) scene coordinates from where the ground
     # truth puts their voxels: what the solver had to work with.
     selected_residual_m: float = float("nan")
+    xy_error_m: float = float("nan")  # position error in the xy plane (inf: failed)
+    yaw_error_deg: float = float("nan")  # |yaw difference| (inf: failed)
+    timings_ms: dict[str, float] = field(default_factory=dict)  # per TIMED_STAGES
+
+    @property
+    def quaternion_wxyz(self) -> NDArray[np.float64]:
+        """The predicted rotation as a unit quaternion (w, x, y, z), w >= 0 (NaN: failed)."""
+        if not np.all(np.isfinite(self.pose)):
+            return np.full(4, np.nan)
+        return matrix_to_quaternion(self.pose[:3, :3])
 
 
 @dataclass
@@ -52,10 +64,18 @@ class EvalReport:
         vals = [r.selected_residual_m for r in self.frames if np.isfinite(r.selected_residual_m)]
         return float(np.median(vals)) if vals else float("nan")
 
+    @property
+    def median_timings_ms(self) -> dict[str, float]:
+        """Median time of each stage over the solved frames (NaN: none)."""
+        return {k: float(np.median(v)) if (v := [r.timings_ms[k] for r in self.frames
+                                                  if k in r.timings_ms]) else float("nan")
+                for k in TIMED_STAGES}
+
     def as_dict(self) -> dict:
         return {"overall": self.overall.as_dict(),
                 "per_sequence": {k: v.as_dict() for k, v in self.per_sequence.items()},
-                "median_selected_residual_m": self.median_selected_residual_m}
+                "median_selected_residual_m": self.median_selected_residual_m,
+                "median_timings_ms": self.median_timings_ms}
 
 
 def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
@@ -69,11 +89,14 @@ def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
         pred = reloc.predict(xyzi)
     except PoseError:
         nan = np.full((4, 4), np.nan)
-        return FrameResult(frame.sequence, frame.timestamp, np.inf, np.inf, nan, np.nan)
+        return FrameResult(frame.sequence, frame.timestamp, np.inf, np.inf, nan, np.nan,
+                           xy_error_m=np.inf, yaw_error_deg=np.inf)
     t_err, r_err = pose_error(pred.pose, frame.pose_44)
+    xy_err, yaw_err = planar_errors(pred.pose, frame.pose_44)
     residual = float(np.median(scene_residuals(pred, frame.pose_44)[pred.selected]))
+    stages = {k: float(pred.timings_ms.get(k, np.nan)) for k in TIMED_STAGES}
     return FrameResult(frame.sequence, frame.timestamp, t_err, r_err, pred.pose,
-                       pred.timings_ms["total"], residual)
+                       pred.timings_ms["total"], residual, xy_err, yaw_err, stages)
 
 
 def evaluate(reloc: Relocalizer, spec: DatasetSpec, frames: Sequence[Frame],
@@ -91,7 +114,8 @@ def evaluate(reloc: Relocalizer, spec: DatasetSpec, frames: Sequence[Frame],
 def _report(results: list[FrameResult]) -> EvalReport:
     def metrics(rs):
         return compute_metrics([r.translation_error_m for r in rs],
-                               [r.rotation_error_deg for r in rs])
+                               [r.rotation_error_deg for r in rs],
+                               [r.xy_error_m for r in rs], [r.yaw_error_deg for r in rs])
 
     sequences = sorted({r.sequence for r in results})
     per_seq = {s: metrics([r for r in results if r.sequence == s]) for s in sequences}
@@ -104,11 +128,15 @@ def write_report(report: EvalReport, frames: dict[tuple[str, int], Frame], out: 
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["sequence", "timestamp", "translation_error_m", "rotation_error_deg",
-                "x", "y", "z", "time_ms", "selected_residual_m"])
+                "x", "y", "z", "time_ms", "selected_residual_m", "qw", "qx", "qy", "qz",
+                "xy_error_m", "yaw_error_deg", *(f"{k}_ms" for k in TIMED_STAGES)])
     for r in report.frames:
         w.writerow([r.sequence, r.timestamp, f"{r.translation_error_m:.6f}",
                     f"{r.rotation_error_deg:.6f}", *(f"{v:.6f}" for v in r.pose[:3, 3]),
-                    f"{r.time_ms:.2f}", f"{r.selected_residual_m:.4f}"])
+                    f"{r.time_ms:.2f}", f"{r.selected_residual_m:.4f}",
+                    *(f"{v:.9f}" for v in r.quaternion_wxyz), f"{r.xy_error_m:.6f}",
+                    f"{r.yaw_error_deg:.6f}",
+                    *(f"{r.timings_ms.get(k, np.nan):.2f}" for k in TIMED_STAGES)])
     atomic_write_text(out / "errors.csv", buf.getvalue())
     atomic_write_text(out / "summary.json", json.dumps(report.as_dict(), indent=2))
     for seq in report.per_sequence:

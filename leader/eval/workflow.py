@@ -9,9 +9,27 @@ import numpy as np
 
 from leader.data.sequence import Frame, split_frames
 from leader.data.specs import DatasetSpec
+from leader.device import resolve_device
+from leader.errors import ConfigError
 from leader.eval.evaluate import EvalReport, evaluate
 from leader.geometry.se3 import make_pose, rot_z
+from leader.pose import SOLVERS
 from leader.relocalizer import InferenceConfig, Relocalizer
+
+SPLITS = ("train", "test")
+
+
+def parse_yaw(yaw: str) -> str:
+    """``yaw`` if it is 'none', 'random' or a finite angle in degrees, else ConfigError."""
+    if yaw in ("none", "random"):
+        return yaw
+    try:
+        ok = np.isfinite(float(yaw))
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ConfigError(f"yaw: expected 'none', 'random' or an angle in degrees, got {yaw!r}")
+    return yaw
 
 
 @dataclass(frozen=True)
@@ -23,6 +41,19 @@ class EvalConfig:
     yaw: str = "none"  # "none", "random" or an angle in degrees (paper supplementary Table 8)
     seed: int = 0
     phase_passes: int = 1  # InferenceConfig.phase_passes
+    device: str = "cpu"  # checked by leader.device.resolve_device when evaluating
+
+    def __post_init__(self) -> None:
+        """Reject what would otherwise fail every frame or evaluate another split silently."""
+        checks = ((self.split in SPLITS, "split", f"one of {list(SPLITS)}", self.split),
+                  (self.solver in SOLVERS, "solver", f"one of {sorted(SOLVERS)}", self.solver),
+                  (self.every >= 1, "every", ">= 1", self.every),
+                  (self.limit >= 0, "limit", ">= 0 (0: all frames)", self.limit),
+                  (self.phase_passes >= 1, "phase_passes", ">= 1", self.phase_passes))
+        for ok, name, expected, got in checks:
+            if not ok:
+                raise ConfigError(f"eval {name}: expected {expected}, got {got!r}")
+        parse_yaw(self.yaw)
 
 
 @dataclass(frozen=True)
@@ -56,9 +87,9 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: DatasetSpec, root: str | P
                         progress: bool = True) -> EvalReport:
     """Load a checkpoint and evaluate it on a split of ``root``."""
     inference = InferenceConfig(config.solver, phase_passes=config.phase_passes)
-    reloc = Relocalizer.from_checkpoint(checkpoint, inference=inference)
-    split = "train" if config.split == "train" else "test"
-    frames = split_frames(spec, root, split, config.every, config.limit or None)
+    device = resolve_device(config.device)
+    reloc = Relocalizer.from_checkpoint(checkpoint, device=device, inference=inference)
+    frames = split_frames(spec, root, config.split, config.every, config.limit or None)
     if config.yaw == "none":
         return evaluate(reloc, spec, frames, out_dir, None, progress)
     turn = YawPerturbation(config.yaw, config.seed)
