@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -12,9 +14,11 @@ from leader.data.formats.ground_truth_h5 import write_sgloc_h5
 from leader.data.formats.nclt import write_velodyne_sync
 from leader.data.sequence import sequence_frames
 from leader.data.specs import load_spec
-from leader.errors import PoseError
+from leader.errors import ConfigError, PoseError
 from leader.eval import compute_metrics, evaluate
-from leader.geometry.se3 import make_pose, rot_z, transform
+from leader.eval.metrics import planar_errors
+from leader.eval.workflow import EvalConfig
+from leader.geometry.se3 import make_pose, quaternion_to_matrix, rot_x, rot_z, transform
 from tests import scenes
 
 
@@ -26,6 +30,33 @@ def test_metrics_by_hand():
     assert m.mean_rotation_deg == pytest.approx(2.0)
     assert m.within_m == {"0.5": 0.5, "1": 0.5, "5": 0.75}
     assert m.p99_translation_m == np.inf
+    assert m.p99_rotation_deg == np.inf and np.isnan(m.mean_xy_m)  # no planar errors given
+    ok = compute_metrics([0.2, 0.4, 3.0], [1.0, 2.0, 3.0], [0.1, 0.3, 2.0], [0.5, 1.5, 4.0])
+    assert ok.p99_rotation_deg == 3.0 and ok.p99_translation_m == 3.0
+    assert ok.mean_xy_m == pytest.approx(2.4 / 3) and ok.median_xy_m == pytest.approx(0.3)
+    assert ok.mean_yaw_deg == pytest.approx(2.0) and ok.median_yaw_deg == pytest.approx(1.5)
+
+
+def test_planar_errors_by_hand():
+    gt = make_pose(rot_z(np.deg2rad(179.0)), [1.0, 2.0, 3.0])
+    # 3-4-5 in xy, 10 m off in z, turned 2 deg across +-180 and tilted in roll (not yaw)
+    est = make_pose(rot_z(np.deg2rad(-179.0)) @ rot_x(0.3), [4.0, 6.0, 13.0])
+    xy, yaw = planar_errors(est, gt)
+    assert xy == pytest.approx(5.0) and yaw == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("split", "valid", "eval split: expected one of ['train', 'test'], got 'valid'"),
+    ("solver", "typo", "eval solver"),
+    ("yaw", "abc", "yaw: expected"),
+    ("yaw", "nan", "yaw: expected"),
+    ("every", 0, "eval every"),
+    ("phase_passes", 0, "eval phase_passes"),
+])
+def test_eval_config_rejects_what_would_fail_silently(field, value, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        EvalConfig(**{field: value})
+    assert EvalConfig(yaw="-12.5").yaw == "-12.5" and EvalConfig(yaw="random").yaw == "random"
 
 
 class _KnownOffset:
@@ -45,7 +76,9 @@ class _KnownOffset:
         scene_k3 = transform(self.poses[key], local_k3)
         scene_k3[:2, 1] += 0.3  # the selected half
         scene_k3[2:, 1] += 5.0  # the rest, left out of the residual
-        return SimpleNamespace(pose=pose, timings_ms={"total": 1.0}, T_plane=np.eye(4),
+        timings = {"preprocess": 1.0, "network": 2.0, "select": 0.5, "solve": 3.0 + key}
+        return SimpleNamespace(pose=pose, timings_ms={**timings, "total": sum(timings.values())},
+                               T_plane=np.eye(4),
                                local_points=local_k3, scene_coords=scene_k3,
                                selected=np.array([True, True, False, False]))
 
@@ -80,3 +113,53 @@ def test_evaluate_writes_errors_summary_and_plots(dataset, tmp_path):
     assert summary["median_selected_residual_m"] == pytest.approx(0.3)
     assert np.isnan(report.frames[2].selected_residual_m)
     assert (tmp_path / "out" / f"trajectory_{seq}.png").stat().st_size > 1000
+    rows = list(csv.DictReader((tmp_path / "out" / "errors.csv").open()))
+    for row, T in zip(rows, [poses[0], poses[1], None, poses[3]], strict=True):
+        q = [float(row[k]) for k in ("qw", "qx", "qy", "qz")]
+        if T is None:  # the failed frame
+            assert np.all(np.isnan(q)) and row["xy_error_m"] == "inf"
+            continue
+        np.testing.assert_allclose(quaternion_to_matrix(q), T[:3, :3], atol=1e-8)
+        assert float(row["xy_error_m"]) == pytest.approx(0.1)
+        assert float(row["yaw_error_deg"]) == pytest.approx(0.0, abs=1e-9)
+        key = round(float(T[0, 3]))
+        assert [float(row[f"{k}_ms"]) for k in ("preprocess", "network", "select", "solve")
+                ] == [1.0, 2.0, 0.5, 3.0 + key]
+    assert summary["median_timings_ms"] == {"preprocess": 1.0, "network": 2.0, "select": 0.5,
+                                            "solve": 4.0}
+    assert summary["overall"]["mean_xy_m"] == pytest.approx(0.1)
+
+
+def test_cli_eval_on_cpu_writes_the_timing_split(dataset, tmp_path):
+    """`leader eval --device cpu` end to end with an (untrained) tiny checkpoint."""
+    import torch
+    from typer.testing import CliRunner
+
+    from leader.checkpoint import save_checkpoint
+    from leader.cli import app
+    from leader.data.formats.splits import write_split
+    from leader.model.network import LeaderNet, make_config
+    from leader.preprocess import PreprocessConfig
+
+    spec, root, seq, poses = dataset
+    write_split(spec.split_path(root, "test"), [seq])
+    torch.manual_seed(0)
+    model = LeaderNet(make_config("tiny"))
+    save_checkpoint(tmp_path / "model.pt", model,
+                    PreprocessConfig(projection=model.config.projection, rectifier="none"),
+                    poses[:, :3, 3].mean(axis=0))
+    result = CliRunner().invoke(app, ["eval", "--checkpoint", str(tmp_path / "model.pt"),
+                                      "--dataset", "synthetic-nclt", "--root", str(root),
+                                      "--out", str(tmp_path / "ev"), "--device", "cpu",
+                                      "--solver", "ransac", "--limit", "1"])
+    assert result.exit_code == 0, result.output
+    rows = list(csv.DictReader((tmp_path / "ev" / "errors.csv").open()))
+    assert len(rows) == 1
+    solved = [r for r in rows if r["time_ms"] != "nan"]
+    assert solved, "the untrained network solved no frame at all"
+    for r in solved:
+        stages = [float(r[f"{k}_ms"]) for k in ("preprocess", "network", "select", "solve")]
+        assert all(s > 0 for s in stages)
+        assert sum(stages) == pytest.approx(float(r["time_ms"]), abs=0.02)
+        q = np.array([float(r[k]) for k in ("qw", "qx", "qy", "qz")])
+        assert np.linalg.norm(q) == pytest.approx(1.0) and q[0] >= 0

@@ -1,0 +1,128 @@
+"""The command line as a new user meets it: each bad input gets a clear message and a non-zero
+exit status, never a traceback or a silent success."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from leader import cli
+from leader.checkpoint import save_checkpoint
+from leader.geometry.rectify import RECTIFIERS
+from leader.loss import LOSSES
+from leader.model.network import PRESETS, LeaderNet, make_config
+from leader.pose import SOLVERS
+from leader.preprocess import PreprocessConfig
+from leader.train.schedule import SCHEDULES
+
+ROOT = Path(__file__).resolve().parents[1]
+# A device that does not exist here, whatever the machine.
+ABSENT_CUDA = "cuda:99" if torch.cuda.is_available() else "cuda"
+
+
+@pytest.fixture(scope="module")
+def paths(tmp_path_factory) -> tuple[Path, Path]:
+    """(an existing file standing for a checkpoint, an existing folder standing for a root)."""
+    base = tmp_path_factory.mktemp("cli")
+    (base / "model.pt").write_bytes(b"")
+    return base / "model.pt", base
+
+
+def eval_args(paths, *extra: str) -> list[str]:
+    ckpt, root = paths
+    return ["eval", "--checkpoint", str(ckpt), "--dataset", "synthetic-nclt", "--root",
+            str(root), *extra]
+
+
+def train_args(paths, *extra: str) -> list[str]:
+    _, root = paths
+    return ["train", "--dataset", "synthetic-nclt", "--root", str(root), "--out",
+            str(root / "run"), *extra]
+
+
+BAD_EVAL = [
+    (["--solver", "typo"], "'typo' is not one of 'sc2pcr', 'ransac'"),
+    (["--yaw", "abc"], "yaw: expected 'none', 'random' or an angle in degrees, got 'abc'"),
+    (["--split", "valid"], "'valid' is not one of 'train', 'test'"),
+    (["--device", ABSENT_CUDA], "asked for, but"),
+    (["--device", "tpu"], "device: expected"),
+    (["--every", "0"], "--every"),
+    (["--phase-passes", "0"], "--phase-passes"),
+]
+BAD_TRAIN = [
+    (["--center", "foo"], "'foo' is not one of 'public', 'mean'"),
+    (["--preset", "huge"], "'huge' is not one of 'full', 'tiny'"),
+    (["--loss", "l2"], "'l2' is not one of 'trr', 'mean', 'matching'"),
+    (["--schedule", "linear"], "'linear' is not one of 'step', 'cosine'"),
+    (["--rectifier", "ransac"], "'ransac' is not one of 'patchwork', 'none'"),
+    (["--device", ABSENT_CUDA], "asked for, but"),
+    (["--lr", "0"], "expected a finite number > 0"),
+    (["--lr-gamma", "1.5"], "expected a number in (0, 1]"),
+    (["--epochs", "0"], "--epochs"),
+]
+
+
+def assert_refused(result, message: str) -> None:
+    flat = " ".join(result.output.replace("│", " ").split())  # rich wraps and boxes messages
+    assert result.exit_code == 2, result.output
+    assert message in flat, result.output
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+
+
+@pytest.mark.parametrize(("extra", "message"), BAD_EVAL, ids=[a[0] for a, _ in BAD_EVAL])
+def test_eval_refuses_bad_options(paths, extra, message):
+    assert_refused(CliRunner().invoke(cli.app, eval_args(paths, *extra)), message)
+
+
+@pytest.mark.parametrize(("extra", "message"), BAD_TRAIN, ids=[a[0] for a, _ in BAD_TRAIN])
+def test_train_refuses_bad_options(paths, extra, message):
+    assert_refused(CliRunner().invoke(cli.app, train_args(paths, *extra)), message)
+
+
+def test_check_refuses_bad_options(paths):
+    _, root = paths
+    runner = CliRunner()
+    assert_refused(runner.invoke(cli.app, ["check", str(root / "absent"), "--dataset",
+                                           "synthetic-nclt"]), "does not exist")
+    assert_refused(runner.invoke(cli.app, ["check", str(root), "--dataset", "synthetic-nclt",
+                                           "--max-test-distance", "-1"]),
+                   "expected a finite number > 0")
+
+
+def test_choices_mirror_the_library_registries():
+    pairs = [(cli.Preset, PRESETS), (cli.Loss, LOSSES), (cli.Schedule, SCHEDULES),
+             (cli.Rectifier, RECTIFIERS), (cli.Solver, SOLVERS), (cli.Center, ("public", "mean")),
+             (cli.Split, ("train", "test"))]
+    for enum, registry in pairs:
+        assert [m.value for m in enum] == list(registry), enum
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """The real entry point (main(): library errors to one line), in a fresh process."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "leader.cli", *args], capture_output=True,
+                          text=True, env=env, cwd=ROOT, timeout=120)
+
+
+def test_checkpoint_with_wrong_weight_shapes_is_one_clear_error(tmp_path):
+    model = LeaderNet(make_config("tiny"))
+    state = model.state_dict()
+    name = next(k for k, v in state.items() if v.ndim == 2)
+    ckpt = tmp_path / "model.pt"
+    save_checkpoint(ckpt, model, PreprocessConfig(projection=model.config.projection), [0, 0, 0])
+    payload = torch.load(ckpt, weights_only=True)
+    payload["state_dict"][name] = payload["state_dict"][name].T.contiguous()  # wrong shape
+    torch.save(payload, ckpt)
+    proc = run_cli("eval", "--checkpoint", str(ckpt), "--dataset", "synthetic-nclt", "--root",
+                   str(tmp_path))
+    assert proc.returncode == 2, proc.stderr
+    err = " ".join(proc.stderr.split())
+    assert f"{ckpt}: field 'state_dict'" in err and "size mismatch" in err and name in err
+    assert "Traceback" not in proc.stderr + proc.stdout
