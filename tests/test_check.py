@@ -18,6 +18,7 @@ from leader.check.plot import flagged_timestamps
 from leader.cli import app
 from leader.data.formats import ground_truth_h5, nclt, oxford, pose_stats, splits
 from leader.data.formats.base import Scan
+from leader.data.sequence import MissingScanWarning, sequence_frames
 from leader.data.specs import load_spec
 from leader.geometry.se3 import make_pose, rot_z
 from tests import scenes
@@ -166,6 +167,13 @@ def test_every_fault_is_named_and_the_exit_status_is_1(corrupted, tmp_path):
     assert set(flagged_timestamps(report, TEST[1])) == set(report.tracks[TEST[1]][0])
 
 
+def test_the_loader_announces_the_scans_it_skips(corrupted):
+    root, faults = corrupted
+    with pytest.warns(MissingScanWarning, match=f"1 of {FRAMES} posed frames"):
+        frames = sequence_frames(SPEC, root, TRAIN[1])
+    assert len(frames) == FRAMES - 1 and faults["deleted"] not in {f.timestamp for f in frames}
+
+
 def test_distance_threshold_and_motion_outliers(corrupted):
     root, _ = corrupted
     report = run_check(SPEC, root, CheckConfig(max_test_distance_m=25.0, max_speed_mps=4.0,
@@ -206,21 +214,27 @@ def test_registries_hold_every_check():
     assert list(DATASET_CHECKS) == ["pose_stats", "test_distance"]
 
 
+SHARED = {  # spec: (folder, the training and test sequences shipped)
+    "nclt": ("NCLT", ("2012-01-22", "2012-02-02", "2012-02-12", "2012-02-19")),
+    "qeoxford": ("QEOxford", ("2019-01-11-14-02-26", "2019-01-15-13-06-37")),
+}
+
+
 @pytest.mark.shared_data
-def test_real_nclt_ground_truth(shared_ground_truth):
-    """The shipped NCLT files (2 of 4 training runs, 2 test runs, no scans): clean poses; the
-    test frames far from the two training runs present are listed, not fatal."""
-    root = shared_ground_truth / "NCLT"
-    seqs = ("2012-01-22", "2012-02-02", "2012-02-12", "2012-02-19")
-    report = run_check(load_spec("nclt"), root, CheckConfig(
+@pytest.mark.parametrize("name", SHARED)
+def test_real_ground_truth(shared_ground_truth, name):
+    """The shipped SGLoc files (some runs, no scans): no error; the test frames far from the
+    training runs present are listed as warnings (with all four training runs fewer are)."""
+    folder, seqs = SHARED[name]
+    report = run_check(load_spec(name), shared_ground_truth / folder, CheckConfig(
         ground_truth_only=True, sequences=seqs, progress=False))
-    assert report.ok, [f for f in report.of(Severity.ERROR)]
+    assert report.ok, report.of(Severity.ERROR)
     rows = {f.sequence: f.count for f in report.findings if f.check == "pose_rows"}
     assert set(rows) == set(seqs) and min(rows.values()) > 20_000
-    far = {f.sequence: f for f in report.findings
+    far = {f.sequence for f in report.findings
            if f.check == "test_distance" and f.severity == Severity.WARNING}
-    for seq in seqs[2:]:
+    for seq in (s for s in seqs if report.sequences[s] == "test"):
         stats = next(f for f in report.findings if f.check == "test_distance"
                      and f.sequence == seq and f.severity == Severity.INFO).values
-        assert stats["test_distance_median_m"] < 1.0  # the same campus loops
+        assert stats["test_distance_median_m"] < 1.0  # the same roads, driven again
         assert (seq in far) == (stats["test_distance_max_m"] > 5.0)

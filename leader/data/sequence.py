@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -12,6 +13,10 @@ from numpy.typing import NDArray
 from leader.data.formats.splits import read_split
 from leader.data.specs import DatasetSpec
 from leader.errors import FormatError
+
+
+class MissingScanWarning(UserWarning):
+    """Ground-truth rows whose scan file is absent were skipped (``leader check`` lists them)."""
 
 
 @dataclass(frozen=True)
@@ -26,7 +31,9 @@ class Frame:
 
 def sequence_frames(spec: DatasetSpec, root: str | Path, sequence: str,
                     require_all: bool = False) -> list[Frame]:
-    """Frames of ``sequence`` whose scan file exists (all of them when ``require_all``)."""
+    """Frames of ``sequence`` whose scan file exists (all of them when ``require_all``).
+
+    Skipped rows are announced by a :class:`MissingScanWarning` with their count."""
     ts_n, poses_n44 = spec.read_ground_truth(root, sequence)
     frames = []
     missing = 0
@@ -42,6 +49,10 @@ def sequence_frames(spec: DatasetSpec, root: str | Path, sequence: str,
     if not frames:
         raise FormatError(f"{spec.scan_dir(root, sequence)}: no scan file matches a timestamp "
                           f"of {spec.ground_truth_path(root, sequence)}")
+    if missing:
+        warnings.warn(f"{spec.scan_dir(root, sequence)}: {missing} of {len(ts_n)} posed frames "
+                      "have no scan file and are skipped (`leader check` names them)",
+                      MissingScanWarning, stacklevel=2)
     return frames
 
 
