@@ -10,6 +10,17 @@ from typing import Annotated
 
 import typer
 
+#: The ray casters of synth.raycast.BACKENDS (literal: --help must not import Open3D).
+BACKEND_NAMES = ("open3d", "trimesh", "mujoco")
+
+
+def _backend(name: str) -> str:
+    """Callback: refuse an unknown ray caster before the (long) planning starts."""
+    if name not in BACKEND_NAMES:
+        raise typer.BadParameter(f"{name!r} is not one of "
+                                 f"{', '.join(repr(b) for b in BACKEND_NAMES)}")
+    return name
+
 PresetOpt = Annotated[str, typer.Option(
     help="Dataset preset: [bold]nclt-tiny[/], nclt-small, nclt-paper, oxford-tiny, "
          "oxford-small, oxford-paper (see [cyan]leader synth-presets[/]).",
@@ -56,7 +67,7 @@ def synth_command(
         help="Motion distortion: each column at its own pose ([bold]--no-distortion[/]: the "
         "whole revolution at the frame's pose).")] = True,
     backend: Annotated[str, typer.Option(
-        help="Ray caster: open3d, trimesh or mujoco.")] = "open3d",
+        help="Ray caster: open3d, trimesh or mujoco.", callback=_backend)] = "open3d",
     plan_only: Annotated[bool, typer.Option(
         help="Plan, drive and write the sequence files only (then run the shards).")] = False,
     progress: Annotated[bool, typer.Option(help="Progress bars.")] = True,

@@ -136,6 +136,37 @@ def test_deep_reads_packets_and_raw_poses(clean):
     assert [f.count for f in raw] == [FRAMES] * 4
 
 
+def test_deep_faults_in_packets_raw_poses_rotations_and_extra_scans(clean, tmp_path):
+    root = tmp_path / "copy"
+    shutil.copytree(clean, root)
+    hits = SPEC.sequence_dir(root, TRAIN[0]) / "velodyne_hits.bin"
+    hits.write_bytes(hits.read_bytes()[:-5])
+    csv_path = SPEC.sequence_dir(root, TRAIN[1]) / f"groundtruth_{TRAIN[1]}.csv"
+    lines = csv_path.read_text().splitlines(keepends=True)
+    fields = lines[2].split(",")
+    lines[2] = ",".join([fields[0], "nan", *fields[2:]])  # x of the third row
+    csv_path.write_text("".join(lines))
+    with h5py.File(SPEC.ground_truth_path(root, TEST[1]), "r+") as handle:
+        rows = handle["poses"][()]
+        rows[4, :3] *= 1.01  # the first row of R no longer a unit vector
+        handle["poses"][...] = rows
+        turned = int(handle["valid_timestamps"][4])
+    last = stamp(scan_files(root, TEST[0])[-1])
+    shutil.copy(scan_files(root, TEST[0])[0], SPEC.scan_path(root, TEST[0], last + 10**7))
+    report = run_check(SPEC, root, CheckConfig(deep=True, progress=False))
+    packets = errors_of(report, "velodyne_hits", TRAIN[0])
+    assert len(packets) == 1 and "truncated" in packets[0].message
+    nan_rows = [f for f in report.findings if f.check == "raw_ground_truth"
+                and f.severity == Severity.WARNING]
+    assert [(f.sequence, f.count) for f in nan_rows] == [(TRAIN[1], 1)]
+    rotations = errors_of(report, "rotations", TEST[1])
+    assert len(rotations) == 1 and rotations[0].frames == (turned,)
+    outside = [f for f in report.findings if f.check == "scan_pairing"
+               and f.severity == Severity.WARNING]
+    assert [(f.sequence, f.frames) for f in outside] == [(TEST[0], (last + 10**7,))]
+    assert len(report.of(Severity.ERROR)) == 2
+
+
 def test_every_fault_is_named_and_the_exit_status_is_1(corrupted, tmp_path):
     root, faults = corrupted
     png = tmp_path / "tracks.png"
@@ -197,10 +228,15 @@ def test_oxford_layout_sizes_and_timestamps_list(tmp_path):
                                 stamps[:-1])  # the last scan is not listed
     bad = spec.scan_path(tmp_path, spec.test[0], int(stamps[1]))
     bad.write_bytes(bad.read_bytes()[:-4])  # 16-byte points: 4 bytes short
+    corrupt = spec.scan_path(tmp_path, spec.train[0], int(stamps[2]))
+    corrupt.write_bytes(np.full((4, 2000), np.nan, "<f4").tobytes())  # right size, NaN points
     config = CheckConfig(sequences=(spec.train[0], spec.test[0]), progress=False)
     report = run_check(spec, tmp_path, config)
     trunc = errors_of(report, "scan_files", spec.test[0])
     assert len(trunc) == 1 and "16 bytes" in trunc[0].message
+    nan_scan = errors_of(report, "scan_files", spec.train[0])
+    assert len(nan_scan) == 1 and "non-finite" in nan_scan[0].message
+    assert nan_scan[0].frames == (int(stamps[2]),)
     listed = [f for f in report.findings if f.check == "scan_timestamps"]
     assert {f.sequence for f in listed} == {spec.train[0], spec.test[0]}
     assert all(f.frames == (int(stamps[-1]),) and f.severity == Severity.WARNING

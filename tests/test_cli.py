@@ -96,7 +96,18 @@ def test_check_refuses_bad_options(paths):
                    "expected a finite number > 0")
 
 
+def test_synth_refuses_an_unknown_backend_before_any_work(tmp_path):
+    result = CliRunner().invoke(cli.app, ["synth", "--preset", "nclt-tiny", "--out",
+                                          str(tmp_path / "d"), "--backend", "embree"])
+    assert_refused(result, "'embree' is not one of 'open3d', 'trimesh', 'mujoco'")
+    assert not (tmp_path / "d").exists()
+
+
 def test_choices_mirror_the_library_registries():
+    from synth.cli import BACKEND_NAMES
+    from synth.raycast import BACKENDS
+
+    assert list(BACKEND_NAMES) == list(BACKENDS)
     pairs = [(cli.Preset, PRESETS), (cli.Loss, LOSSES), (cli.Schedule, SCHEDULES),
              (cli.Rectifier, RECTIFIERS), (cli.Solver, SOLVERS), (cli.Center, ("public", "mean")),
              (cli.Split, ("train", "test"))]
