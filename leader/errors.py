@@ -29,3 +29,7 @@ class ConfigError(LeaderError, ValueError):
 
 class CheckpointError(LeaderError, ValueError):
     """A checkpoint file is missing fields or was written by an incompatible version."""
+
+
+class TrainingError(LeaderError, RuntimeError):
+    """Training cannot go on: a non-finite loss or gradient, or a refused resume."""

@@ -36,6 +36,7 @@ class TrainingSample:
     features_m3: NDArray[np.float32]
     out_coords_k3: NDArray[np.int64]
     targets_k3: NDArray[np.float32]  # world coordinates minus the scene centre
+    name: str = ""  # "<sequence>_<timestamp>[_<augmentation>]", for messages
 
 
 def scene_center(poses_n44: F64, max_range: float, mode: str = "public") -> F64:
@@ -72,22 +73,26 @@ def prepare_sample(points_xyzi_n4: NDArray, pose_44: F64, preprocess: Preprocess
     return TrainingSample(scan.coords_m3, scan.features_m3, out_k3, targets.astype(np.float32))
 
 
-def _cache_dir(cache_root: Path, preprocess: PreprocessConfig, center_3: F64, stride: int
+def cache_dir(cache_root: Path, preprocess: PreprocessConfig, center_3: F64, stride: int
                ) -> Path:
     key = json.dumps({"pre": to_dict(preprocess), "center": [float(c) for c in center_3],
                       "stride": stride}, sort_keys=True)
     return cache_root / hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
-def _load(path: Path) -> TrainingSample:
+def load_sample(path: Path) -> TrainingSample:
+    """A sample written by :func:`save_sample`; its name is the file's."""
     with np.load(path) as z:
-        return TrainingSample(z["coords"], z["features"], z["out_coords"], z["targets"])
+        return TrainingSample(z["coords"], z["features"], z["out_coords"], z["targets"],
+                              path.stem)
 
 
-def _save(path: Path, s: TrainingSample) -> None:
+def save_sample(path: Path, s: TrainingSample, compress: bool = False) -> None:
+    """Write ``s`` atomically (zip-compressed when ``compress``)."""
+    save = np.savez_compressed if compress else np.savez
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:
-        np.savez(handle, coords=s.coords_m3, features=s.features_m3, out_coords=s.out_coords_k3,
-                 targets=s.targets_k3)
+        save(handle, coords=s.coords_m3, features=s.features_m3, out_coords=s.out_coords_k3,
+             targets=s.targets_k3)
 
 
 def prepare_samples(frames: Sequence[Frame], spec: DatasetSpec, preprocess: PreprocessConfig,
@@ -98,29 +103,42 @@ def prepare_samples(frames: Sequence[Frame], spec: DatasetSpec, preprocess: Prep
 
     With a cache folder, finished scans are reused (resume).
     """
-    cache = None if cache_root is None else _cache_dir(Path(cache_root), preprocess, center_3,
-                                                       stride)
+    cache = None if cache_root is None else cache_dir(Path(cache_root), preprocess, center_3,
+                                                      stride)
     samples = []
     for f in tqdm(frames, desc="preprocess", unit="scan", disable=not progress):
         scan = None
         for copy in range(1 + augment.copies):
-            name = f"{f.sequence}_{f.timestamp}" + (f"_{_augment_key(augment, copy)}"
-                                                    if copy else "")
+            name = sample_name(f, augment, copy)
             path = None if cache is None else cache / f"{name}.npz"
             if path is not None and path.is_file():
-                samples.append(_load(path))
+                samples.append(load_sample(path))
                 continue
             if scan is None:
                 scan = spec.read_scan(f.path)
-            xyzi = np.column_stack([scan.points, scan.intensity])
-            pose = f.pose_44
-            if copy:
-                xyzi, pose = move_sensor(xyzi, pose, draw_motion(augment, copy, f.timestamp))
-            sample = prepare_sample(xyzi, pose, preprocess, center_3, stride)
+            sample = prepare_copy(scan, f, copy, augment, preprocess, center_3, stride)
             if path is not None:
-                _save(path, sample)
+                save_sample(path, sample)
             samples.append(sample)
     return samples
+
+
+def sample_name(frame: Frame, augment: AugmentConfig, copy: int) -> str:
+    """Name (and cache file stem) of copy ``copy`` of a frame; copy 0 is the recorded scan."""
+    name = f"{frame.sequence}_{frame.timestamp}"
+    return f"{name}_{_augment_key(augment, copy)}" if copy else name
+
+
+def prepare_copy(scan, frame: Frame, copy: int, augment: AugmentConfig,
+                 preprocess: PreprocessConfig, center_3: F64, stride: int) -> TrainingSample:
+    """The sample of copy ``copy`` of ``frame`` from its read ``scan`` (a ``Scan``)."""
+    xyzi = np.column_stack([scan.points, scan.intensity])
+    pose = frame.pose_44
+    if copy:
+        xyzi, pose = move_sensor(xyzi, pose, draw_motion(augment, copy, frame.timestamp))
+    s = prepare_sample(xyzi, pose, preprocess, center_3, stride)
+    return TrainingSample(s.coords_m3, s.features_m3, s.out_coords_k3, s.targets_k3,
+                          sample_name(frame, augment, copy))
 
 
 def _augment_key(augment: AugmentConfig, copy: int) -> str:

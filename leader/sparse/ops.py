@@ -38,6 +38,23 @@ def _pair_products(rows_pc: torch.Tensor, weight_kcd: torch.Tensor, kmap: Kernel
     return out_pd
 
 
+def _add_sums(acc_mc: torch.Tensor, grouping, rows_pc: torch.Tensor) -> torch.Tensor:
+    """``acc + M rows`` with M the 0/1 matrix summing the pair rows of each row of ``acc``.
+
+    MKL has no bf16 sparse product: on CPU a bf16 sum runs in float32 (cuSPARSE has one).
+    """
+    if rows_pc.dtype == torch.bfloat16 and rows_pc.device.type == "cpu":
+        with torch.autocast("cpu", enabled=False):
+            out = torch.addmm(acc_mc.float(), grouping.matrix(torch.float32), rows_pc.float())
+        return out.to(torch.bfloat16)
+    return torch.addmm(acc_mc, grouping.matrix(rows_pc.dtype), rows_pc)
+
+
+def _compiled(x: torch.Tensor) -> torch.Tensor:
+    """A dtype the compiled CPU loops take (bf16 -> float32)."""
+    return x.float() if x.dtype == torch.bfloat16 else x
+
+
 def _identity_offset(kmap: KernelMap) -> int | None:
     return kmap.identity.index(True) if any(kmap.identity) else None
 
@@ -54,7 +71,7 @@ class _KernelMapConv(torch.autograd.Function):
         if kmap.num_pairs:
             y_pd = _pair_products(feats_nc.index_select(0, kmap.in_index),
                                   weight_kcd.contiguous(), kmap)
-            out_md = torch.addmm(out_md, kmap.by_output.matrix(y_pd.dtype), y_pd)
+            out_md = _add_sums(out_md, kmap.by_output, y_pd)
         ctx.save_for_backward(feats_nc, weight_kcd)
         ctx.kmap = kmap
         return out_md
@@ -83,7 +100,7 @@ class _KernelMapConv(torch.autograd.Function):
                         torch.mm(x_pc[lo:hi].t(), g_pd[lo:hi], out=grad_w[k])
             if need_x:
                 gx_pc = _pair_products(g_pd, weight_kcd.transpose(1, 2).contiguous(), kmap)
-                grad_x = torch.addmm(grad_x, kmap.by_input.matrix(gx_pc.dtype), gx_pc)
+                grad_x = _add_sums(grad_x, kmap.by_input, gx_pc)
         return grad_x, grad_w, None
 
 
@@ -96,7 +113,9 @@ class _KernelMapMaxPool(torch.autograd.Function):
         if bool((table_mk == kmap.n_in).all(dim=1).any()):
             raise SparseError("max_pool: an output voxel has no input in its kernel window")
         if feats_nc.device.type == "cpu":  # compiled loop: no (outputs, offsets, C) block
-            out_mc, src_mc = cpu_kernels.max_pool_forward(feats_nc, table_mk)
+            # The loop is float32/64; a max is exact in float32, so bf16 goes through it.
+            out_mc, src_mc = cpu_kernels.max_pool_forward(_compiled(feats_nc), table_mk)
+            out_mc = out_mc.to(feats_nc.dtype)
         else:
             padded = torch.cat([feats_nc, feats_nc.new_full((1, feats_nc.shape[1]),
                                                             float("-inf"))])
@@ -110,7 +129,8 @@ class _KernelMapMaxPool(torch.autograd.Function):
     def backward(ctx, grad_mc: torch.Tensor):
         (src_mc,) = ctx.saved_tensors
         if grad_mc.device.type == "cpu":
-            return cpu_kernels.max_pool_backward(grad_mc, src_mc, ctx.n_in), None
+            grad_nc = cpu_kernels.max_pool_backward(_compiled(grad_mc), src_mc, ctx.n_in)
+            return grad_nc.to(grad_mc.dtype), None
         channels = grad_mc.shape[1]
         flat = src_mc * channels + torch.arange(channels, device=grad_mc.device)[None, :]
         grad_nc = grad_mc.new_zeros(ctx.n_in * channels)
@@ -125,6 +145,17 @@ def _check_weight(x: SparseTensor, weight_kcd: torch.Tensor, volume: int) -> Non
                           f"{tuple(weight_kcd.shape)}")
 
 
+def _autocast_inputs(feats_nc: torch.Tensor, weight_kcd: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Under autocast, both operands in its dtype (the kernels need one dtype; autocast does
+    not reach inside a custom autograd function's ``mm(out=...)``)."""
+    device = feats_nc.device.type
+    if not torch.is_autocast_enabled(device):
+        return feats_nc, weight_kcd
+    dtype = torch.get_autocast_dtype(device)
+    return feats_nc.to(dtype), weight_kcd.to(dtype)
+
+
 def sparse_conv(x: SparseTensor, weight_kcd: torch.Tensor, kernel_size: int, stride: int = 1,
                 dilation: int = 1, cyclic: bool = True) -> SparseTensor:
     """Sparse convolution; stride 1 is submanifold (outputs at the input voxels).
@@ -135,7 +166,8 @@ def sparse_conv(x: SparseTensor, weight_kcd: torch.Tensor, kernel_size: int, str
     s_out = x.stride * stride
     kmap = x.space.conv_map(x.stride, s_out, kernel_size, dilation, cyclic)
     _check_weight(x, weight_kcd, kmap.volume)
-    return SparseTensor(_KernelMapConv.apply(x.feats, weight_kcd, kmap), x.space, s_out)
+    return SparseTensor(_KernelMapConv.apply(*_autocast_inputs(x.feats, weight_kcd), kmap),
+                        x.space, s_out)
 
 
 def sparse_conv_transpose(x: SparseTensor, weight_kcd: torch.Tensor, kernel_size: int,
@@ -151,7 +183,8 @@ def sparse_conv_transpose(x: SparseTensor, weight_kcd: torch.Tensor, kernel_size
     s_out = x.stride // stride
     kmap = x.space.transpose_map(x.stride, s_out, kernel_size, dilation, cyclic)
     _check_weight(x, weight_kcd, kmap.volume)
-    return SparseTensor(_KernelMapConv.apply(x.feats, weight_kcd, kmap), x.space, s_out)
+    return SparseTensor(_KernelMapConv.apply(*_autocast_inputs(x.feats, weight_kcd), kmap),
+                        x.space, s_out)
 
 
 def sparse_max_pool(x: SparseTensor, kernel_size: int, stride: int = 1, dilation: int = 1,

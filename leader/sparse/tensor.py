@@ -101,6 +101,12 @@ class CoordinateSpace:
     def has(self, stride: int) -> bool:
         return stride in self._levels
 
+    def warm(self, keys: Sequence[tuple]) -> CoordinateSpace:
+        """Build the maps named by ``keys`` (from :meth:`BatchedSpace.map_keys`) now."""
+        for kind, *args in keys:
+            getattr(self, f"{kind}_map")(*args)
+        return self
+
     def conv_map(self, s_in: int, s_out: int, kernel: int, dilation: int, cyclic: bool
                  ) -> KernelMap:
         """Map of a convolution: output at c feeds from input at c + o * dilation * s_in."""
@@ -244,6 +250,10 @@ class BatchedSpace:
     def transpose_map(self, s_in: int, s_out: int, kernel: int, dilation: int, cyclic: bool
                       ) -> KernelMap:
         return self._concat(("transpose", s_in, s_out, kernel, dilation, cyclic))
+
+    def map_keys(self) -> tuple[tuple, ...]:
+        """The maps used so far, as keys for :meth:`CoordinateSpace.warm`."""
+        return tuple(self._maps)
 
     def _concat(self, key: tuple) -> KernelMap:
         if key not in self._maps:

@@ -1,9 +1,14 @@
 """The training loop (paper sec. 4.1 settings as defaults: Adam, lr 1e-3, StepLR gamma 0.9 per
 epoch, batch 25, 50 epochs, seed 20).
 
-The loop takes a config dataclass and prepared samples, never CLI options. Its state is saved
-atomically after every epoch (and every ``checkpoint_every`` steps), so an interrupted run
-resumes where it stopped; the resolved config is written next to the results.
+The loop takes a config dataclass and prepared samples (a list in memory, or the streamed
+cache :class:`leader.data.stream.CachedSamples`), never CLI options. Its state is saved
+atomically after every epoch (and every ``checkpoint_every`` steps), with ``model.pt``, so an
+interrupted run resumes where it stopped; a resume with another configuration is refused
+(:mod:`leader.train.resume`). A non-finite loss or gradient stops the run before the optimizer
+steps (:mod:`leader.train.guard`). Under ``torchrun`` every process trains its share of each
+global batch (DistributedDataParallel, BatchNorm statistics over all processes) and process 0
+writes the files; one process and N give the same steps (tests/test_distributed.py).
 """
 
 from __future__ import annotations
@@ -11,17 +16,21 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from leader.checkpoint import save_checkpoint
 from leader.config import to_dict
+from leader.data.batch import ScanBatch
 from leader.data.learning import TrainingSample
+from leader.data.stream import CachedSamples, LoaderConfig
 from leader.errors import ConfigError
 from leader.io import atomic_path, atomic_write_text
 from leader.loss import get_loss
@@ -29,7 +38,16 @@ from leader.model import LeaderNet, make_config
 from leader.preprocess import PreprocessConfig
 from leader.runtime import tune_cpu_allocator
 from leader.sparse import CoordinateSpace
+from leader.train.distributed import DistContext
+from leader.train.global_norm import use_global_batchnorm
+from leader.train.guard import check_gradients, check_loss
+from leader.train.metrics import MetricsLog
+from leader.train.precision import autocast, check_precision, full, weight_dtype
+from leader.train.resume import check_resume
+from leader.train.sampler import epoch_batches
 from leader.train.schedule import SCHEDULES, Schedule, make_schedule
+from leader.train.sources import BatchSource, MemorySource, ScanSpaces, StreamSource
+from leader.train.validate import validate
 
 STATE_FILE = "train_state.pt"
 MODEL_FILE = "model.pt"
@@ -54,6 +72,7 @@ class TrainConfig:
     max_steps: int = 0  # stop after this many optimizer steps (0: run all epochs)
     reuse_maps: bool = True  # keep every scan's neighbour maps in memory across epochs
     checkpoint_every: int = 0  # also save the state every this many steps (0: per epoch)
+    precision: str = "fp32"  # | "bf16" (autocast, for CUDA) | "fp64" (leader.train.precision)
 
     def __post_init__(self) -> None:
         get_loss(self.loss)
@@ -63,11 +82,21 @@ class TrainConfig:
             raise ConfigError(f"schedule: expected one of {SCHEDULES}, got {self.schedule!r}")
         if self.warmup_steps < 0 or not 0 <= self.final_lr_ratio <= 1:
             raise ConfigError("warmup_steps must be >= 0 and final_lr_ratio in [0, 1]")
+        check_precision(self.precision)
 
     def total_steps(self, num_samples: int) -> int:
         """Optimizer steps of the whole run on ``num_samples`` scans."""
-        steps = self.epochs * -(-num_samples // self.batch_size)
+        return self.total_steps_of(-(-num_samples // self.batch_size))
+
+    def total_steps_of(self, steps_per_epoch: int) -> int:
+        steps = self.epochs * steps_per_epoch
         return min(steps, self.max_steps) if self.max_steps else steps
+
+    def resume_may_change(self) -> set[str]:
+        """Fields a resumed run may change: they do not alter the steps already taken or to
+        come (the run length only stops the step schedule; cosine is shaped by it)."""
+        free = {"device", "checkpoint_every", "reuse_maps"}
+        return free | {"epochs", "max_steps"} if self.schedule == "step" else free
 
 
 @dataclass
@@ -80,24 +109,10 @@ class TrainResult:
 
 def _batches(n: int, batch_size: int, seed: int, epoch: int) -> list[np.ndarray]:
     """Shuffled batches of an epoch; the order depends only on (seed, epoch), so resume works."""
-    order = np.random.default_rng([seed, epoch]).permutation(n)
-    return [order[i:i + batch_size] for i in range(0, n, batch_size)]
+    return epoch_batches(n, batch_size, seed, epoch)
 
 
-class ScanSpaces:
-    """One coordinate space per training scan, kept so its neighbour maps are built once."""
-
-    def __init__(self, model: LeaderNet, samples: list[TrainingSample], keep: bool) -> None:
-        self.model, self.samples, self.keep = model, samples, keep
-        self._spaces: dict[int, CoordinateSpace] = {}
-
-    def __getitem__(self, i: int) -> CoordinateSpace:
-        if i in self._spaces:
-            return self._spaces[i]
-        space = self.model.scan_space(torch.from_numpy(self.samples[i].coords_m3))
-        if self.keep:
-            self._spaces[i] = space
-        return space
+__all__ = ["ScanSpaces", "TrainConfig", "TrainResult", "train"]
 
 
 def _step(model: LeaderNet, samples: list[TrainingSample], loss_name: str,
@@ -148,6 +163,8 @@ def _restore(out: Path, model, opt, sched) -> _Progress:
 Monitor = Callable[[int, float, LeaderNet], None]
 """Called every ``monitor_every`` steps with (step, training seconds so far, model)."""
 
+Samples = Sequence[TrainingSample] | CachedSamples
+
 
 @dataclass
 class _Run:
@@ -155,77 +172,188 @@ class _Run:
 
     config: TrainConfig
     model: LeaderNet
+    net: torch.nn.Module  # the model, or its DistributedDataParallel wrapper
     opt: torch.optim.Optimizer
     sched: Schedule
-    samples: list[TrainingSample]
-    spaces: ScanSpaces
+    source: BatchSource
+    ctx: DistContext
     out: Path
     progress: bool
+    log: MetricsLog | None
     monitor: Monitor | None = None
     monitor_every: int = 0
     seconds: float = 0.0  # optimizer-step time, without the monitor's
 
     def save(self, p: _Progress) -> None:
-        _save_state(self.out, self.model, self.opt, self.sched.scheduler, p)
+        if self.ctx.main:
+            _save_state(self.out, self.model, self.opt, self.sched.scheduler, p)
 
 
-def train(config: TrainConfig, samples: list[TrainingSample], preprocess: PreprocessConfig,
+@dataclass(frozen=True)
+class TrainExtras:
+    """What a run may add to samples and config: validation, loader, resume policy, process."""
+
+    validation: Samples | None = None  # scans evaluated after every epoch
+    loader: LoaderConfig = field(default_factory=LoaderConfig)  # for CachedSamples
+    force: bool = False  # resume even when the saved configuration differs
+    ctx: DistContext | None = None  # None: the initialised process group, if any
+
+
+def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
           scene_center: np.ndarray, out_dir: str | os.PathLike[str], progress: bool = True,
-          monitor: Monitor | None = None, monitor_every: int = 0) -> TrainResult:
+          monitor: Monitor | None = None, monitor_every: int = 0,
+          extras: TrainExtras = TrainExtras()) -> TrainResult:
     """Train (or resume training) a LeaderNet on prepared samples; returns the final model."""
+    ctx = extras.ctx or DistContext.current()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tune_cpu_allocator()
-    atomic_write_text(out / "train_config.json", json.dumps(to_dict(config), indent=2))
+    _check_config_file(out, config, extras.force, ctx)
     torch.manual_seed(config.seed)
+    device = ctx.device(config.device)
     model = LeaderNet(make_config(config.preset, coordinate_scale=config.coordinate_scale,
                                   projection=preprocess.projection))
-    model.to(config.device).train()
+    model.to(device, weight_dtype(config.precision)).train()
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    source = _source(samples, model, config, ctx, extras.loader)
     sched = make_schedule(config.schedule, opt, gamma=config.lr_gamma,
-                          total_steps=config.total_steps(len(samples)),
+                          total_steps=config.total_steps_of(len(source.global_batches(0))),
                           warmup_steps=config.warmup_steps, final_ratio=config.final_lr_ratio)
     p = _restore(out, model, opt, sched.scheduler)
-    run = _Run(config, model, opt, sched, samples, ScanSpaces(model, samples, config.reuse_maps),
-               out, progress, monitor, monitor_every)
+    net = _parallel(model, ctx)
+    run = _Run(config, model, net, opt, sched, source, ctx, out, progress,
+               MetricsLog(out, p.step) if ctx.main else None, monitor, monitor_every)
+    try:
+        _run_epochs(run, p, extras.validation, preprocess, scene_center)
+    finally:
+        if run.log is not None:
+            run.log.close()
+    _save_model(run, preprocess, scene_center, p)
+    ctx.barrier()
+    return TrainResult(model.eval(), out / MODEL_FILE, p.losses, p.step)
+
+
+def _check_config_file(out: Path, config: TrainConfig, force: bool, ctx: DistContext) -> None:
+    """Refuse a resume with another configuration; then record the one in use."""
+    path = out / "train_config.json"
+    if (out / STATE_FILE).is_file():
+        check_resume(path, to_dict(config), config.resume_may_change(), force,
+                     to_dict(TrainConfig()))
+    if ctx.main:
+        atomic_write_text(path, json.dumps(to_dict(config), indent=2))
+
+
+def _source(samples: Samples, model: LeaderNet, config: TrainConfig, ctx: DistContext,
+            loader: LoaderConfig) -> BatchSource:
+    if len(samples) < ctx.world:
+        raise ConfigError(f"{len(samples)} training scans for {ctx.world} processes")
+    if isinstance(samples, CachedSamples):
+        return StreamSource(samples, model, loader, config.batch_size, config.seed, ctx.rank,
+                            ctx.world)
+    return MemorySource(samples, model, config.reuse_maps, config.batch_size, config.seed,
+                        ctx.rank, ctx.world)
+
+
+def _parallel(model: LeaderNet, ctx: DistContext) -> torch.nn.Module:
+    """The model itself, or DDP over it with BatchNorm statistics shared by every process."""
+    if ctx.world == 1:
+        return model
+    use_global_batchnorm(model, dist.new_group())
+    ids = [model.device.index] if model.device.type == "cuda" else None
+    return DistributedDataParallel(model, device_ids=ids, broadcast_buffers=False)
+
+
+def _run_epochs(run: _Run, p: _Progress, validation: Samples | None,
+                preprocess: PreprocessConfig, scene_center: np.ndarray) -> None:
+    config = run.config
     while p.epoch < config.epochs and not _finished(config, p):
         _run_epoch(run, p)
-        if p.batch == len(_batches(len(samples), config.batch_size, config.seed, p.epoch)):
+        if p.batch == len(run.source.global_batches(p.epoch)):
+            if validation is not None and len(validation):
+                metrics = validate(run.model, validation, config.batch_size, config.loss,
+                                   run.ctx, config.precision)
+                if run.log is not None:
+                    run.log.validation(p.step, p.epoch, metrics)
             p.epoch, p.batch = p.epoch + 1, 0
-            if sched.per == "epoch":
-                sched.scheduler.step()
+            if run.sched.per == "epoch":
+                run.sched.scheduler.step()
+            _save_model(run, preprocess, scene_center, p)
         run.save(p)
-    save_checkpoint(out / MODEL_FILE, model, preprocess, scene_center,
-                    {"train": to_dict(config), "steps": p.step})
-    return TrainResult(model.eval(), out / MODEL_FILE, p.losses, p.step)
+
+
+def _save_model(run: _Run, preprocess: PreprocessConfig, scene_center: np.ndarray,
+                p: _Progress) -> None:
+    if run.ctx.main:
+        save_checkpoint(run.out / MODEL_FILE, run.model, preprocess, scene_center,
+                        {"train": to_dict(run.config), "steps": p.step, "epochs": p.epoch})
 
 
 def _finished(config: TrainConfig, p: _Progress) -> bool:
     return bool(config.max_steps) and p.step >= config.max_steps
 
 
+def _batch_loss(run: _Run, batch: ScanBatch, global_size: int) -> torch.Tensor:
+    """This process's part of the global batch loss (the mean per-scan loss over it).
+
+    With N processes each returns sum(own scans) * N / global size: DDP averages the
+    gradients over the processes, which then equal those of the mean over the global batch.
+    """
+    model = run.model
+    with autocast(model.device, run.config.precision):
+        out = run.net(model.make_batch(batch.spaces, [batch.feats_n3]))
+        gt_k3 = batch.targets_k3.to(out.xyz_m3)
+        if out.xyz_m3.shape[0] != gt_k3.shape[0]:
+            raise RuntimeError("encoder output voxels do not match the prepared targets")
+        per_scan = get_loss(run.config.loss).fn(full(out.xyz_m3), full(gt_k3), full(out.u_m),
+                                                out.batch_index, len(batch))
+    if run.ctx.world == 1:
+        return per_scan.mean()
+    return per_scan.sum() * (run.ctx.world / global_size)
+
+
+def _global_loss(run: _Run, loss: torch.Tensor) -> float:
+    """The global batch loss: the mean over the processes of their parts."""
+    value = float(loss.detach())
+    return value if run.ctx.world == 1 else run.ctx.sum([value])[0] / run.ctx.world
+
+
 def _run_epoch(run: _Run, p: _Progress) -> None:
     """Optimizer steps of the rest of epoch ``p.epoch``, updating ``p`` in place."""
     config = run.config
-    batches = _batches(len(run.samples), config.batch_size, config.seed, p.epoch)
-    bar = tqdm(batches[p.batch:], desc=f"epoch {p.epoch + 1}/{config.epochs}", unit="batch",
-               disable=not run.progress)
-    for idx in bar:
-        t0 = time.perf_counter()
-        loss = _step(run.model, [run.samples[i] for i in idx], config.loss,
-                     [run.spaces[i] for i in idx])
-        run.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        run.opt.step()
-        if run.sched.per == "step":
-            run.sched.scheduler.step()
-        p.batch, p.step = p.batch + 1, p.step + 1
-        p.losses.append(float(loss.detach()))
-        run.seconds += time.perf_counter() - t0
-        bar.set_postfix(loss=f"{p.losses[-1]:.3f}")
-        if config.checkpoint_every and p.step % config.checkpoint_every == 0:
-            run.save(p)
-        if run.monitor is not None and run.monitor_every and p.step % run.monitor_every == 0:
-            run.monitor(p.step, run.seconds, run.model)
-        if _finished(config, p):
-            break
+    batches = run.source.global_batches(p.epoch)
+    bar = tqdm(total=len(batches), initial=p.batch, desc=f"epoch {p.epoch + 1}/{config.epochs}",
+               unit="batch", disable=not (run.progress and run.ctx.main))
+    with bar:
+        for global_idx, batch in zip(batches[p.batch:], run.source.batches(p.epoch, p.batch),
+                                     strict=True):
+            t0 = time.perf_counter()
+            names = [run.source.name(i) for i in global_idx]
+            loss = _batch_loss(run, batch, len(global_idx))
+            value = _global_loss(run, loss)
+            check_loss(value, p.step + 1, p.epoch, names)
+            run.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            check_gradients(run.model.parameters(), p.step + 1, p.epoch, names)
+            lr = run.opt.param_groups[0]["lr"]
+            run.opt.step()
+            if run.sched.per == "step":
+                run.sched.scheduler.step()
+            p.batch, p.step = p.batch + 1, p.step + 1
+            p.losses.append(value)
+            seconds = time.perf_counter() - t0
+            run.seconds += seconds
+            _after_step(run, p, lr, seconds)
+            bar.update(1)
+            bar.set_postfix(loss=f"{value:.3f}")
+            if _finished(config, p):
+                break
+
+
+def _after_step(run: _Run, p: _Progress, lr: float, seconds: float) -> None:
+    """Log the step, save when due, call the monitor when due."""
+    if run.log is not None:
+        run.log.step(p.step, p.epoch, p.losses[-1], lr, seconds)
+    if run.config.checkpoint_every and p.step % run.config.checkpoint_every == 0:
+        run.save(p)
+    if run.monitor is not None and run.monitor_every and p.step % run.monitor_every == 0:
+        run.monitor(p.step, run.seconds, run.model)

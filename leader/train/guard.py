@@ -1,0 +1,37 @@
+"""Stop a run at the first non-finite loss or gradient, before the optimizer steps.
+
+Nothing is saved on the way out, so the state on disk stays the last good one (the end of the
+previous epoch, or the last ``checkpoint_every`` save) and a rerun resumes from there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import torch
+
+from leader.errors import TrainingError
+
+
+def check_loss(loss: float, step: int, epoch: int, names: Sequence[str]) -> None:
+    """Raise when the (global) batch loss is NaN or infinite."""
+    if not math.isfinite(loss):
+        raise TrainingError(_message(f"loss is {loss}", step, epoch, names))
+
+
+def check_gradients(params: Iterable[torch.nn.Parameter], step: int, epoch: int,
+                    names: Sequence[str]) -> None:
+    """Raise when any gradient holds a NaN or an infinity (one fused norm per tensor)."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    total = torch.stack(torch._foreach_norm(grads)).sum()
+    if not bool(torch.isfinite(total)):
+        raise TrainingError(_message("a gradient is not finite", step, epoch, names))
+
+
+def _message(what: str, step: int, epoch: int, names: Sequence[str]) -> str:
+    shown = ", ".join(names[:32]) + (f", ... ({len(names)} in all)" if len(names) > 32 else "")
+    return (f"training stopped at step {step} (epoch {epoch + 1}): {what}; the batch's scans: "
+            f"{shown}. Nothing was saved for this step: the last good state is kept.")

@@ -1,0 +1,113 @@
+"""Where a process's training batches come from: samples in memory, or the streamed cache.
+
+Both give :class:`leader.data.batch.ScanBatch` es of this process's share of the same global
+batches (:mod:`leader.train.sampler`), with every scan's coordinate space attached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from leader.data.batch import ScanBatch
+from leader.data.learning import TrainingSample
+from leader.data.stream import CachedSamples, LoaderConfig, SpaceBuilder, make_loader
+from leader.model import LeaderNet
+from leader.sparse import BatchedSpace, CoordinateSpace, SparseTensor
+from leader.train.sampler import DistributedBatchSampler, epoch_batches, rank_share
+
+
+class BatchSource(Protocol):
+    def global_batches(self, epoch: int) -> list[np.ndarray]: ...
+
+    def batches(self, epoch: int, start: int) -> Iterator[ScanBatch]: ...
+
+    def name(self, i: int) -> str: ...
+
+
+class ScanSpaces:
+    """One coordinate space per training scan, kept so its neighbour maps are built once."""
+
+    def __init__(self, model: LeaderNet, samples: Sequence[TrainingSample], keep: bool) -> None:
+        self.model, self.samples, self.keep = model, samples, keep
+        self._spaces: dict[int, CoordinateSpace] = {}
+
+    def __getitem__(self, i: int) -> CoordinateSpace:
+        if i in self._spaces:
+            return self._spaces[i]
+        space = self.model.scan_space(torch.from_numpy(self.samples[i].coords_m3))
+        if self.keep:
+            self._spaces[i] = space
+        return space
+
+
+def memory_batch(samples: Sequence[TrainingSample], spaces: list[CoordinateSpace] | None,
+                 names: list[str]) -> ScanBatch:
+    """A batch of in-memory samples (the features and targets concatenated once)."""
+    return ScanBatch(names, [torch.from_numpy(s.coords_m3) for s in samples],
+                     torch.from_numpy(np.concatenate([s.features_m3 for s in samples])),
+                     torch.from_numpy(np.concatenate([s.targets_k3 for s in samples])), spaces)
+
+
+class MemorySource:
+    """Samples held in a list; spaces (and their maps) kept across epochs when ``keep``."""
+
+    def __init__(self, samples: Sequence[TrainingSample], model: LeaderNet, keep: bool,
+                 batch_size: int, seed: int, rank: int = 0, world: int = 1) -> None:
+        self.samples, self.spaces = samples, ScanSpaces(model, samples, keep)
+        self.batch_size, self.seed, self.rank, self.world = batch_size, seed, rank, world
+
+    def global_batches(self, epoch: int) -> list[np.ndarray]:
+        return epoch_batches(len(self.samples), self.batch_size, self.seed, epoch, self.world)
+
+    def name(self, i: int) -> str:
+        return self.samples[i].name or f"sample {i}"
+
+    def batches(self, epoch: int, start: int) -> Iterator[ScanBatch]:
+        for batch in self.global_batches(epoch)[start:]:
+            idx = rank_share(batch, self.rank, self.world)
+            yield memory_batch([self.samples[i] for i in idx], [self.spaces[i] for i in idx],
+                               [self.name(i) for i in idx])
+
+
+class StreamSource:
+    """Batches read from the cache by DataLoader workers (neighbour maps built there on CPU)."""
+
+    def __init__(self, dataset: CachedSamples, model: LeaderNet, loader: LoaderConfig,
+                 batch_size: int, seed: int, rank: int = 0, world: int = 1) -> None:
+        self.dataset, self.model = dataset, model
+        self.sampler = DistributedBatchSampler(len(dataset), batch_size, seed, rank, world)
+        if model.device.type == "cpu" and loader.worker_maps and dataset.spaces is None:
+            net = model.config
+            dataset.spaces = SpaceBuilder(net.projection.azimuth_bins, net.encoder.cyclic,
+                                          record_map_keys(model, dataset.cache.load(0)))
+        self.loader = make_loader(dataset, self.sampler, loader, model.device)
+
+    def global_batches(self, epoch: int) -> list[np.ndarray]:
+        self.sampler.set_epoch(epoch)
+        return self.sampler.global_batches()
+
+    def name(self, i: int) -> str:
+        return self.dataset.name(i)
+
+    def batches(self, epoch: int, start: int) -> Iterator[ScanBatch]:
+        self.sampler.set_epoch(epoch, start)
+        for batch in self.loader:
+            if batch.spaces is None:
+                batch.spaces = [self.model.scan_space(c) for c in batch.coords]
+            yield batch
+
+
+def record_map_keys(model: LeaderNet, sample: TrainingSample) -> tuple[tuple, ...]:
+    """The neighbour maps one forward pass of ``model`` asks for (run once, in eval mode)."""
+    space = BatchedSpace([model.scan_space(torch.from_numpy(sample.coords_m3))])
+    feats = torch.from_numpy(sample.features_m3).to(space.device, model.dtype)
+    was_training = model.training
+    model.eval()
+    with torch.no_grad():
+        model(SparseTensor(feats[space.input_order], space, 1))
+    model.train(was_training)
+    return space.map_keys()
