@@ -70,27 +70,55 @@ def train_command(
     augment_copies: Annotated[int, typer.Option(
         help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.")] = 0,
     device: str = "cpu",
+    precision: Annotated[str, typer.Option(
+        help="fp32 | bf16 (autocast, for CUDA) | fp64.")] = "fp32",
+    stream: Annotated[bool, typer.Option(
+        help="Stream the preprocessing cache with DataLoader workers (memory flat in the "
+             "dataset size) instead of holding every scan.")] = False,
+    workers: Annotated[int, typer.Option(help="DataLoader workers (--stream).")] = 2,
+    cache_workers: Annotated[int, typer.Option(
+        help="Processes that write the preprocessing cache.")] = 1,
+    compress: Annotated[bool, typer.Option(help="Zip-compress the cache files.")] = False,
+    fresh_copies: Annotated[float, typer.Option(
+        help="--stream: chance a scan is a new moved copy drawn in the workers each epoch.")
+                            ] = 0.0,
+    val_split: Annotated[str, typer.Option(
+        help="Split validated after every epoch ('' for none).")] = "test",
+    val_every: Annotated[int, typer.Option(help="Validate every n-th frame of it.")] = 10,
+    force: Annotated[bool, typer.Option(
+        help="Resume even when the saved configuration differs.")] = False,
 ) -> None:
-    """Train LEADER on the training split of a dataset (paper defaults)."""
+    """Train LEADER on the training split of a dataset (paper defaults).
+
+    Under torchrun (torchrun --nproc-per-node N -m leader train ...) every process trains its
+    share of each batch: gloo on CPU, nccl on CUDA.
+    """
     from dataclasses import replace
 
     from leader.data.augment import AugmentConfig
     from leader.data.learning import preprocess_config_for
     from leader.data.specs import load_spec
+    from leader.data.stream import LoaderConfig
     from leader.train import TrainConfig
+    from leader.train.distributed import distributed_session
     from leader.train.workflow import DataConfig, train_on_dataset
 
     spec = load_spec(dataset)
     config = TrainConfig(preset=preset, loss=loss, epochs=epochs, batch_size=batch_size, lr=lr,
                          lr_gamma=lr_gamma, schedule=schedule, warmup_steps=warmup_steps,
                          seed=seed, coordinate_scale=coordinate_scale, device=device,
-                         max_steps=max_steps)
+                         max_steps=max_steps, precision=precision)
     pre = replace(preprocess_config_for(spec), rectifier=rectifier)
     data = DataConfig(every=every, center_mode=center,
-                      augment=AugmentConfig(copies=augment_copies))
-    result = train_on_dataset(spec, root, out, config, data, pre)
-    console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
-                  f"checkpoint: {result.checkpoint}")
+                      augment=AugmentConfig(copies=augment_copies), stream=stream,
+                      cache_workers=cache_workers, compress=compress,
+                      fresh_copy_prob=fresh_copies, val_split=val_split, val_every=val_every)
+    with distributed_session(device) as ctx:
+        result = train_on_dataset(spec, root, out, config, data, pre, progress=ctx.main,
+                                  loader=LoaderConfig(workers=workers), force=force)
+    if ctx.main:
+        console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
+                      f"checkpoint: {result.checkpoint}")
 
 
 @app.command("eval")

@@ -16,7 +16,7 @@ per worker in flight. The workers also do what would otherwise stall the trainin
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -113,7 +113,6 @@ class LoaderConfig:
     prefetch: int = 2  # batches in flight per worker
     pin_memory: bool = True  # page-locked batches, when training on CUDA
     worker_maps: bool = True  # build neighbour maps in the workers (CPU training)
-    extra: dict = field(default_factory=dict)  # further DataLoader keyword arguments
 
     def __post_init__(self) -> None:
         if self.workers < 0 or self.prefetch < 1:
@@ -128,7 +127,7 @@ def make_loader(dataset: CachedSamples, sampler: DistributedBatchSampler, config
     return DataLoader(dataset, batch_sampler=sampler, num_workers=workers,
                       collate_fn=collate_scans, persistent_workers=workers > 0,
                       pin_memory=config.pin_memory and device.type == "cuda",
-                      prefetch_factor=config.prefetch if workers else None, **config.extra)
+                      prefetch_factor=config.prefetch if workers else None)
 
 
 def load_all(dataset: CachedSamples | Sequence[TrainingSample], indices: Sequence[int]

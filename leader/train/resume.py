@@ -34,9 +34,23 @@ def check_resume(path: Path, now: dict[str, Any], ignore: set[str], force: bool,
     """
     if not path.is_file():
         return
-    saved = (defaults or {}) | json.loads(path.read_text())
-    diffs = [d for d in differences(saved, now) if d.split(":")[0] not in ignore]
+    saved = _merge(defaults or {}, json.loads(path.read_text()))
+    diffs = [d for d in differences(saved, now) if not _ignored(d.split(":")[0], ignore)]
     if diffs and not force:
         raise TrainingError(f"{path.parent}: resuming with a configuration other than the "
                             "saved one (" + "; ".join(diffs) + "); use another folder, or "
                             "--force to go on with the new one")
+
+
+def _ignored(name: str, ignore: set[str]) -> bool:
+    return any(name == i or name.startswith(f"{i}.") for i in ignore)
+
+
+def _merge(defaults: dict[str, Any], saved: dict[str, Any]) -> dict[str, Any]:
+    """``saved`` with the fields it lacks taken from ``defaults`` (nested)."""
+    out = dict(defaults)
+    for key, value in saved.items():
+        base = out.get(key)
+        out[key] = (_merge(base, value) if isinstance(base, dict) and isinstance(value, dict)
+                    else value)
+    return out

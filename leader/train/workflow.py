@@ -10,30 +10,54 @@ import numpy as np
 
 from leader.config import to_dict
 from leader.data.augment import AugmentConfig
+from leader.data.cache import build_cache
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import split_frames
 from leader.data.specs import DatasetSpec
+from leader.data.stream import CachedSamples, FreshCopies, LoaderConfig
+from leader.errors import ConfigError
 from leader.io import atomic_write_text
 from leader.model import make_config
 from leader.preprocess import PreprocessConfig
-from leader.train.trainer import TrainConfig, TrainResult, train
+from leader.train.distributed import DistContext
+from leader.train.resume import check_resume
+from leader.train.trainer import STATE_FILE, TrainConfig, TrainExtras, TrainResult, train
 
 
 @dataclass(frozen=True)
 class DataConfig:
-    """Which frames of which dataset, and how they are preprocessed."""
+    """Which frames of which dataset, and how they are preprocessed and fed."""
 
     every: int = 1  # keep every n-th training frame
     limit: int = 0  # at most this many frames (0: all)
     center_mode: str = "public"  # see leader.data.learning.scene_center
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # moved copies of scans
+    stream: bool = False  # read the cache with DataLoader workers instead of holding it
+    cache_workers: int = 1  # processes that write the preprocessing cache
+    compress: bool = False  # zip-compress the cache files
+    fresh_copy_prob: float = 0.0  # stream: chance a scan is a new moved copy (drawn per epoch)
+    val_split: str = ""  # split validated after every epoch ("" none, "test", ...)
+    val_every: int = 10  # every n-th frame of it
+
+    def __post_init__(self) -> None:
+        if self.every < 1 or self.val_every < 1 or self.cache_workers < 1:
+            raise ConfigError("every, val_every and cache_workers must be >= 1")
+        if self.fresh_copy_prob and not self.stream:
+            raise ConfigError("fresh_copy_prob: moved copies are drawn by the stream's workers; "
+                              "set stream")
+
+
+# Fields of run_config.json a resumed run may change: how data are fed, not which.
+RESUME_MAY_CHANGE = {"root", "data.stream", "data.cache_workers", "data.compress",
+                     "data.val_split", "data.val_every"}
 
 
 def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
                      config: TrainConfig, data: DataConfig = DataConfig(),
-                     preprocess: PreprocessConfig | None = None, progress: bool = True
-                     ) -> TrainResult:
+                     preprocess: PreprocessConfig | None = None, progress: bool = True,
+                     loader: LoaderConfig | None = None, force: bool = False) -> TrainResult:
     """Train on the training split of ``root``; writes the resolved configs into ``out_dir``."""
+    ctx = DistContext.current()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     pre = preprocess or preprocess_config_for(spec)
@@ -41,10 +65,38 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
     poses = np.stack([f.pose_44 for f in frames])
     center = scene_center(poses, pre.projection.max_range, data.center_mode)
     resolved = {"dataset": spec.name, "root": str(root), "frames": len(frames),
-                "data": to_dict(data), "preprocess": to_dict(pre), "train": to_dict(config),
+                "data": to_dict(data), "preprocess": to_dict(pre),
                 "scene_center": [float(c) for c in center]}
-    atomic_write_text(out / "run_config.json", json.dumps(resolved, indent=2))
+    if (out / STATE_FILE).is_file():
+        check_resume(out / "run_config.json", resolved, RESUME_MAY_CHANGE | {"train"}, force,
+                     {"data": to_dict(DataConfig())})
+    if ctx.main:
+        atomic_write_text(out / "run_config.json",
+                          json.dumps(resolved | {"train": to_dict(config)}, indent=2))
     stride = make_config(config.preset).encoder.total_stride
-    samples = prepare_samples(frames, spec, pre, center, stride, out / "cache", progress,
-                              data.augment)
-    return train(config, samples, pre, center, out, progress)
+    samples = _samples(frames, spec, pre, center, stride, out, data, progress and ctx.main, ctx)
+    validation = None
+    if data.val_split:
+        val_frames = split_frames(spec, root, data.val_split, data.val_every)
+        validation = _samples(val_frames, spec, pre, center, stride, out,
+                              DataConfig(stream=data.stream, cache_workers=data.cache_workers,
+                                         compress=data.compress), False, ctx)
+    return train(config, samples, pre, center, out, progress,
+                 extras=TrainExtras(validation, loader or LoaderConfig(), force))
+
+
+def _samples(frames, spec, pre, center, stride, out: Path, data: DataConfig, progress: bool,
+             ctx: DistContext):
+    """In memory (today's path) or streamed; process 0 writes the cache, the others wait."""
+    if ctx.main and (data.stream or data.cache_workers > 1):
+        build_cache(frames, spec, pre, center, stride, out / "cache", data.augment,
+                    data.cache_workers, data.compress, progress)
+    ctx.barrier()
+    if not data.stream:
+        return prepare_samples(frames, spec, pre, center, stride, out / "cache", progress,
+                               data.augment)
+    cache = build_cache(frames, spec, pre, center, stride, out / "cache", data.augment,
+                        progress=False)
+    fresh = (FreshCopies(tuple(frames), spec, pre, center, stride, data.augment,
+                         data.fresh_copy_prob) if data.fresh_copy_prob else None)
+    return CachedSamples(cache, fresh)
