@@ -1,6 +1,6 @@
 """Peak memory of training on 100 and on 1,000 scans: streamed cache against samples in memory.
 
-Each (mode, scans) run is a fresh process that trains the tiny network for one epoch (batch 8)
+Each (mode, scans) run is a fresh process that trains the tiny network for one epoch (batch 16)
 on a cache of small synthetic scans (20 distinct scans written under as many names as asked,
 so that building the cache stays fast; every name is its own file, read from disk per step).
 Reports the training process's peak RSS (ru_maxrss) and the largest of its loader workers'.
@@ -33,7 +33,7 @@ def _make_cache(folder: Path, n: int):
 
     pre = PreprocessConfig(rectifier="none")
     center = np.zeros(3)
-    base = [prepare_sample(scenes.scan(seed=k, columns=64, max_range=20.0),
+    base = [prepare_sample(scenes.scan(seed=k, columns=32, max_range=20.0),
                            make_pose(rot_z(0.3 * k), [3.0 * k, 0.0, 0.0]), pre, center, 16)
             for k in range(DISTINCT)]
     folder.mkdir(parents=True, exist_ok=True)
@@ -43,14 +43,17 @@ def _make_cache(folder: Path, n: int):
 
 
 def run_one(mode: str, n: int, tmp: Path) -> dict:
+    import torch
+
     from leader.data.stream import CachedSamples, LoaderConfig
     from leader.train import TrainConfig, train
     from leader.train.trainer import TrainExtras
 
+    torch.set_num_threads(1)  # memory, not speed: no thread pool to oversubscribe
     cache, pre, center = _make_cache(tmp / "cache", n)
     data = (CachedSamples(cache) if mode == "stream" else
             [cache.load(i) for i in range(len(cache))])
-    config = TrainConfig(preset="tiny", epochs=1, batch_size=8, lr=1e-3, coordinate_scale=10.0)
+    config = TrainConfig(preset="tiny", epochs=1, batch_size=16, lr=1e-3, coordinate_scale=10.0)
     train(config, data, pre, center, tmp / "run", progress=False,
           extras=TrainExtras(loader=LoaderConfig(workers=2)))
     me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -239,6 +239,7 @@ def _check_config_file(out: Path, config: TrainConfig, force: bool, ctx: DistCon
     if (out / STATE_FILE).is_file():
         check_resume(path, to_dict(config), config.resume_may_change(), force,
                      to_dict(TrainConfig()))
+    ctx.barrier()  # every process has read the saved file before process 0 replaces it
     if ctx.main:
         atomic_write_text(path, json.dumps(to_dict(config), indent=2))
 

@@ -70,6 +70,7 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
     if (out / STATE_FILE).is_file():
         check_resume(out / "run_config.json", resolved, RESUME_MAY_CHANGE | {"train"}, force,
                      {"data": to_dict(DataConfig())})
+    ctx.barrier()  # every process has read the saved file before process 0 replaces it
     if ctx.main:
         atomic_write_text(out / "run_config.json",
                           json.dumps(resolved | {"train": to_dict(config)}, indent=2))
