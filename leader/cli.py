@@ -43,6 +43,7 @@ Center = _choices("Center", "public", "mean")
 Rectifier = _choices("Rectifier", "patchwork", "none")
 Solver = _choices("Solver", "sc2pcr", "ransac")
 Split = _choices("Split", "train", "test")
+Precision = _choices("Precision", "fp32", "bf16", "fp64")
 
 
 def _device(name: str) -> str:
@@ -55,6 +56,13 @@ def _device(name: str) -> str:
     except ConfigError as err:
         raise typer.BadParameter(str(err)) from err
     return name
+
+
+def _val_split(value: str) -> str:
+    """Callback: a split name or '' (no validation pass)."""
+    if value not in ("", *(member.value for member in Split)):
+        raise typer.BadParameter(f"{value!r} is not one of 'train', 'test' or ''")
+    return value
 
 
 def _positive(value: float) -> float:
@@ -175,27 +183,57 @@ def train_command(
         help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.",
         min=0)] = 0,
     device: DeviceOpt = "cpu",
+    precision: Annotated[Precision, typer.Option(
+        help="fp32 | bf16 (autocast, for CUDA) | fp64.")] = Precision.fp32,
+    stream: Annotated[bool, typer.Option(
+        help="Stream the preprocessing cache with DataLoader workers (memory flat in the "
+             "dataset size) instead of holding every scan.")] = False,
+    workers: Annotated[int, typer.Option(help="DataLoader workers (--stream).", min=0)] = 2,
+    cache_workers: Annotated[int, typer.Option(
+        help="Processes that write the preprocessing cache.", min=1)] = 1,
+    compress: Annotated[bool, typer.Option(help="Zip-compress the cache files.")] = False,
+    fresh_copies: Annotated[float, typer.Option(
+        help="--stream: chance a scan is a new moved copy drawn in the workers each epoch.",
+        min=0.0, max=1.0)] = 0.0,
+    val_split: Annotated[str, typer.Option(
+        help="Split validated after every epoch: train | test | '' for none.",
+        callback=_val_split)] = "test",
+    val_every: Annotated[int, typer.Option(help="Validate every n-th frame of it.", min=1)] = 10,
+    force: Annotated[bool, typer.Option(
+        help="Resume even when the saved configuration differs.")] = False,
 ) -> None:
-    """Train LEADER on the training split of a dataset (paper defaults)."""
+    """Train LEADER on the training split of a dataset (paper defaults).
+
+    Under torchrun (torchrun --nproc-per-node N -m leader train ...) every process trains its
+    share of each batch: gloo on CPU, nccl on CUDA.
+    """
     from dataclasses import replace
 
     from leader.data.augment import AugmentConfig
     from leader.data.learning import preprocess_config_for
     from leader.data.specs import load_spec
+    from leader.data.stream import LoaderConfig
     from leader.train import TrainConfig
+    from leader.train.distributed import distributed_session
     from leader.train.workflow import DataConfig, train_on_dataset
 
     spec = load_spec(dataset)
     config = TrainConfig(preset=preset.value, loss=loss.value, epochs=epochs,
                          batch_size=batch_size, lr=lr, lr_gamma=lr_gamma,
                          schedule=schedule.value, warmup_steps=warmup_steps, seed=seed,
-                         coordinate_scale=coordinate_scale, device=device, max_steps=max_steps)
+                         coordinate_scale=coordinate_scale, device=device, max_steps=max_steps,
+                         precision=precision.value)
     pre = replace(preprocess_config_for(spec), rectifier=rectifier.value)
     data = DataConfig(every=every, center_mode=center.value,
-                      augment=AugmentConfig(copies=augment_copies))
-    result = train_on_dataset(spec, root, out, config, data, pre)
-    console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
-                  f"checkpoint: {result.checkpoint}")
+                      augment=AugmentConfig(copies=augment_copies), stream=stream,
+                      cache_workers=cache_workers, compress=compress,
+                      fresh_copy_prob=fresh_copies, val_split=val_split, val_every=val_every)
+    with distributed_session(device) as ctx:
+        result = train_on_dataset(spec, root, out, config, data, pre, progress=ctx.main,
+                                  loader=LoaderConfig(workers=workers), force=force)
+    if ctx.main:
+        console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
+                      f"checkpoint: {result.checkpoint}")
 
 
 @app.command("eval")

@@ -19,6 +19,7 @@ from leader.loss import LOSSES
 from leader.model.network import PRESETS, LeaderNet, make_config
 from leader.pose import SOLVERS
 from leader.preprocess import PreprocessConfig
+from leader.train.precision import PRECISIONS
 from leader.train.schedule import SCHEDULES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,6 +66,10 @@ BAD_TRAIN = [
     (["--lr", "0"], "expected a finite number > 0"),
     (["--lr-gamma", "1.5"], "expected a number in (0, 1]"),
     (["--epochs", "0"], "--epochs"),
+    (["--precision", "fp16"], "'fp16' is not one of 'fp32', 'bf16', 'fp64'"),
+    (["--val-split", "valid"], "'valid' is not one of 'train', 'test' or ''"),
+    (["--workers", "-1"], "--workers"),
+    (["--fresh-copies", "2"], "--fresh-copies"),
 ]
 
 
@@ -110,7 +115,7 @@ def test_choices_mirror_the_library_registries():
     assert list(BACKEND_NAMES) == list(BACKENDS)
     pairs = [(cli.Preset, PRESETS), (cli.Loss, LOSSES), (cli.Schedule, SCHEDULES),
              (cli.Rectifier, RECTIFIERS), (cli.Solver, SOLVERS), (cli.Center, ("public", "mean")),
-             (cli.Split, ("train", "test"))]
+             (cli.Split, ("train", "test")), (cli.Precision, PRECISIONS)]
     for enum, registry in pairs:
         assert [m.value for m in enum] == list(registry), enum
 
