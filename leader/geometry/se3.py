@@ -64,21 +64,28 @@ def rot_z(angle: float) -> F64:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+#: Below this cos(pitch) roll is not observable and is set to 0.
+GIMBAL_LOCK_COS = 1e-12
+
+
 def euler_to_matrix(roll: float, pitch: float, yaw: float) -> F64:
     """R = Rz(yaw) Ry(pitch) Rx(roll), the NCLT / Oxford SDK convention."""
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
 def matrix_to_euler(R_33: ArrayLike) -> tuple[float, float, float]:
-    """Inverse of :func:`euler_to_matrix`: (roll, pitch, yaw) with pitch in [-pi/2, pi/2]."""
+    """Inverse of :func:`euler_to_matrix`: (roll, pitch, yaw) with pitch in [-pi/2, pi/2].
+
+    Pitch comes from atan2 (arcsin loses half the digits near +-pi/2) and yaw from the first two
+    rows given roll, which reproduces R to rounding for every pitch, gimbal lock included.
+    """
     R = np.asarray(R_33, dtype=np.float64)
-    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
-    if abs(R[2, 0]) < 1.0 - 1e-12:
-        roll = float(np.arctan2(R[2, 1], R[2, 2]))
-        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-    else:  # gimbal lock: roll and yaw are coupled, put everything into yaw
-        roll = 0.0
-        yaw = float(np.arctan2(-R[0, 1], R[1, 1]))
+    cos_pitch = float(np.hypot(R[2, 1], R[2, 2]))
+    pitch = float(np.arctan2(-R[2, 0], cos_pitch))
+    # gimbal lock: roll and yaw are coupled, put everything into yaw
+    roll = float(np.arctan2(R[2, 1], R[2, 2])) if cos_pitch > GIMBAL_LOCK_COS else 0.0
+    sr, cr = np.sin(roll), np.cos(roll)
+    yaw = float(np.arctan2(sr * R[0, 2] - cr * R[0, 1], cr * R[1, 1] - sr * R[1, 2]))
     return roll, pitch, yaw
 
 

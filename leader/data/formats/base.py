@@ -138,17 +138,18 @@ def poses_from_xyzrpy(xyzrpy_n6: F64) -> F64:
 
 
 def xyzrpy_from_poses(T_n44: F64) -> F64:
-    """Vectorised se3.xyzrpy_from_pose: (N, 4, 4) -> (N, 6), gimbal-lock rows through se3."""
+    """Vectorised se3.xyzrpy_from_pose: (N, 4, 4) -> (N, 6), same formulas."""
     from leader.geometry import se3
 
     R = T_n44[:, :3, :3]
     out = np.empty((len(T_n44), 6))
     out[:, :3] = T_n44[:, :3, 3]
-    out[:, 3] = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-    out[:, 4] = np.arcsin(np.clip(-R[:, 2, 0], -1.0, 1.0))
-    out[:, 5] = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    for i in np.flatnonzero(np.abs(R[:, 2, 0]) >= 1.0 - 1e-12):
-        out[i] = se3.xyzrpy_from_pose(T_n44[i])
+    cos_pitch = np.hypot(R[:, 2, 1], R[:, 2, 2])
+    out[:, 4] = np.arctan2(-R[:, 2, 0], cos_pitch)
+    roll = np.where(cos_pitch > se3.GIMBAL_LOCK_COS, np.arctan2(R[:, 2, 1], R[:, 2, 2]), 0.0)
+    sr, cr = np.sin(roll), np.cos(roll)
+    out[:, 3] = roll
+    out[:, 5] = np.arctan2(sr * R[:, 0, 2] - cr * R[:, 0, 1], cr * R[:, 1, 1] - sr * R[:, 1, 2])
     return out
 
 
