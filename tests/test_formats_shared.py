@@ -1,27 +1,50 @@
 """The loaders on the real SGLoc ground-truth files (LEADER_SHARED_DATA; skipped otherwise).
 
-Only some sequences are shipped: every test works on the sequences present and says so when
-it cannot do the full check (the pose stats need all four training sequences).
+The shared release ships only some sequences (:data:`SHIPPED`). Each of them must be there: a
+missing file fails the test. Checks that need more (the exact pose-stats reproduction needs all
+four training sequences) skip with the reason; see tests/README.md for what runs.
 """
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from leader.data.formats import base, oxford, pose_stats, splits
-from leader.data.specs import DatasetSpec, load_spec
+from leader.data.formats import base, nclt, oxford, pose_stats, splits
+from leader.data.specs import load_spec
 
 pytestmark = pytest.mark.shared_data
 
 DATASETS = {"nclt": ("NCLT", 0.2), "oxford": ("QEOxford", 0.05), "qeoxford": ("QEOxford", 0.05)}
+#: The sequences of the shared ground-truth release (both Oxford files exist for each).
+SHIPPED = {
+    "nclt": ("2012-01-22", "2012-02-02", "2012-02-12", "2012-02-19"),
+    "oxford": ("2019-01-11-14-02-26", "2019-01-15-13-06-37"),
+    "qeoxford": ("2019-01-11-14-02-26", "2019-01-15-13-06-37"),
+}
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "sgloc"
 
 
-def present(spec: DatasetSpec, root: Path, sequences: tuple[str, ...]) -> list[str]:
-    return [s for s in sequences if spec.ground_truth_path(root, s).is_file()]
+def sequences_to_load(name: str, root: Path) -> list[str]:
+    """The shipped sequences (each must exist) and any other sequence of the spec found."""
+    spec = load_spec(name)
+    missing = [s for s in SHIPPED[name] if not spec.ground_truth_path(root, s).is_file()]
+    assert not missing, f"{name}: shipped sequences missing under {root}: {missing}"
+    extra = [s for s in spec.sequences if s not in SHIPPED[name]
+             and spec.ground_truth_path(root, s).is_file()]
+    return [*SHIPPED[name], *extra]
+
+
+def test_a_missing_shipped_sequence_fails_instead_of_being_dropped(tmp_path):
+    (tmp_path / "2012-01-22").mkdir()
+    (tmp_path / "2012-01-22" / "velodyne_left_False.h5").write_bytes(b"")
+    with pytest.raises(AssertionError, match=r"missing .*2012-02-02"):
+        sequences_to_load("nclt", tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -29,9 +52,7 @@ def loaded(shared_ground_truth: Path) -> dict[str, dict[str, tuple[np.ndarray, n
     out = {}
     for name, (folder, _) in DATASETS.items():
         spec, root = load_spec(name), shared_ground_truth / folder
-        seqs = present(spec, root, spec.sequences)
-        assert seqs, f"{name}: no ground-truth file found under {root}"
-        out[name] = {s: spec.read_ground_truth(root, s) for s in seqs}
+        out[name] = {s: spec.read_ground_truth(root, s) for s in sequences_to_load(name, root)}
     return out
 
 
@@ -61,16 +82,19 @@ def test_nclt_rows_match_an_independent_h5py_read(loaded, shared_ground_truth):
     assert np.abs(poses[:, :3, :3] - rows.reshape(-1, 3, 4)[:, :, :3]).max() < 1e-14
 
 
-def check_stats(stats: pose_stats.PoseStats, train: dict[str, np.ndarray], n_train: int) -> str:
-    """Exact reproduction with every training sequence, else consistency of the shipped part."""
+def check_stats_reproduced(stats: pose_stats.PoseStats, train: dict[str, np.ndarray]) -> None:
+    """With every training sequence the stats are reproduced exactly."""
     got = pose_stats.compute_pose_stats(train.values())
-    if len(train) == n_train:
-        np.testing.assert_allclose(got.mean, stats.mean, rtol=0, atol=1e-6)
-        np.testing.assert_allclose(got.std, stats.std, rtol=0, atol=1e-6)
-        return "reproduced"
-    # The shipped subset (n1 rows) and the missing one (n2 rows) must pool into the published
-    # mean and std: the missing part's scatter N var - M1 - n1 n2 / N (m1 - m2)^2 must be >= 0
-    # for some plausible n2 (20k..35k frames per missing sequence).
+    np.testing.assert_allclose(got.mean, stats.mean, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(got.std, stats.std, rtol=0, atol=1e-6)
+
+
+def check_stats_consistent(stats: pose_stats.PoseStats, train: dict[str, np.ndarray],
+                           n_train: int) -> None:
+    """The shipped subset (n1 rows) and the missing part (n2 rows) must pool into the published
+    mean and std: the missing part's scatter N var - M1 - n1 n2 / N (m1 - m2)^2 must be >= 0 for
+    some plausible n2 (20k..35k frames per missing sequence: the shipped ones have 25-38k)."""
+    got = pose_stats.compute_pose_stats(train.values())
     n1 = sum(len(p) for p in train.values())
     m1, M1 = got.mean, n1 * got.std**2
     n2 = np.arange(20_000, 35_001)[:, None] * (n_train - len(train))
@@ -80,33 +104,108 @@ def check_stats(stats: pose_stats.PoseStats, train: dict[str, np.ndarray], n_tra
     assert np.any(np.all(M2 >= 0, axis=1)), "no missing-sequence size reconciles the stats"
     assert np.all(np.abs(m1 - stats.mean) < stats.std / 2)  # same area, same translation columns
     assert np.all((got.std > stats.std / 2) & (got.std < stats.std * 2))
-    return f"consistent ({len(train)} of {n_train} training sequences shipped)"
 
 
-@pytest.mark.parametrize(("name", "stats_file"), [
-    ("nclt", "NCLT_pose_stats.txt"), ("oxford", "Oxford_pose_stats.txt"),
-    ("qeoxford", "QEOxford_pose_stats.txt"),
-])
-def test_training_translations_reproduce_pose_stats(loaded, shared_ground_truth, name,
-                                                    stats_file):
+STATS_CASES = [("nclt", "NCLT_pose_stats.txt"), ("oxford", "Oxford_pose_stats.txt"),
+               ("qeoxford", "QEOxford_pose_stats.txt")]
+
+
+def training_part(loaded, shared_ground_truth, name, stats_file):
     spec = load_spec(name)
     root = shared_ground_truth / DATASETS[name][0]
     assert spec.pose_stats_path(root).name == stats_file
     train = {s: p for s, (_, p) in loaded[name].items() if s in spec.train}
-    assert train, f"{name}: no training sequence shipped"
-    verdict = check_stats(pose_stats.read_pose_stats(spec.pose_stats_path(root)), train,
-                          len(spec.train))
-    print(f"{name}: pose stats {verdict}")
+    assert train, f"{name}: no training sequence loaded"
+    return pose_stats.read_pose_stats(spec.pose_stats_path(root)), train, len(spec.train)
+
+
+@pytest.mark.parametrize(("name", "stats_file"), STATS_CASES)
+def test_shipped_training_translations_are_consistent_with_pose_stats(
+        loaded, shared_ground_truth, name, stats_file):
+    stats, train, n_train = training_part(loaded, shared_ground_truth, name, stats_file)
+    if len(train) == n_train:
+        pytest.skip("every training sequence present: the exact reproduction test applies")
+    check_stats_consistent(stats, train, n_train)
+
+
+@pytest.mark.parametrize(("name", "stats_file"), STATS_CASES)
+def test_training_translations_reproduce_pose_stats(loaded, shared_ground_truth, name,
+                                                    stats_file):
+    stats, train, n_train = training_part(loaded, shared_ground_truth, name, stats_file)
+    if len(train) < n_train:
+        pytest.skip(f"{name}: exact reproduction needs all {n_train} training sequences, "
+                    f"{len(train)} shipped ({', '.join(train)}); consistency is checked instead")
+    check_stats_reproduced(stats, train)
 
 
 def test_wrong_columns_would_not_reproduce_the_stats(loaded, shared_ground_truth):
-    spec = load_spec("nclt")
-    stats = pose_stats.read_pose_stats(spec.pose_stats_path(shared_ground_truth / "NCLT"))
-    train = {s: p.copy() for s, (_, p) in loaded["nclt"].items() if s in spec.train}
+    stats, train, n_train = training_part(loaded, shared_ground_truth, "nclt",
+                                          "NCLT_pose_stats.txt")
+    train = {s: p.copy() for s, p in train.items()}
     for poses in train.values():  # translation taken from the last rotation column instead
         poses[:, :3, 3] = poses[:, :3, 2]
     with pytest.raises(AssertionError):
-        check_stats(stats, train, len(spec.train))
+        if len(train) < n_train:
+            check_stats_consistent(stats, train, n_train)
+        else:
+            check_stats_reproduced(stats, train)
+
+
+FIXTURE_H5 = [
+    "NCLT/2012-01-22/velodyne_left_False.h5",
+    "NCLT/2012-02-12/velodyne_left_False.h5",
+    "QEOxford/2019-01-11-14-02-26-radar-oxford-10k/velodyne_left_False.h5",
+    "QEOxford/2019-01-11-14-02-26-radar-oxford-10k/velodyne_left_calibrateFalse.h5",
+]
+
+
+@pytest.mark.parametrize("rel", FIXTURE_H5)
+def test_fixture_rows_are_the_first_rows_of_the_real_file(shared_ground_truth, rel):
+    with h5py.File(FIXTURES / rel, "r") as fix, h5py.File(shared_ground_truth / rel, "r") as real:
+        assert sorted(fix) == sorted(real) == ["poses", "valid_timestamps"]
+        for name in fix:
+            excerpt = fix[name][()]
+            assert excerpt.dtype == real[name].dtype and len(excerpt) == 50
+            np.testing.assert_array_equal(excerpt, real[name][: len(excerpt)])
+
+
+@pytest.mark.parametrize("rel", [
+    "LICENSE-SGLoc-Apache-2.0", "NCLT/train_split.txt", "NCLT/valid_split.txt",
+    "NCLT/NCLT_pose_stats.txt", "QEOxford/train_split.txt", "QEOxford/valid_split.txt",
+    "QEOxford/Oxford_pose_stats.txt", "QEOxford/QEOxford_pose_stats.txt",
+    "QEOxford/2019-01-11-14-02-26-radar-oxford-10k/velodyne_left.timestamps",
+])
+def test_fixture_text_files_are_the_start_of_the_real_file(shared_ground_truth, rel):
+    excerpt = (FIXTURES / rel).read_bytes()
+    assert len(excerpt) > 20
+    assert (shared_ground_truth / rel).read_bytes()[: len(excerpt)] == excerpt
+
+
+@pytest.mark.parametrize("name", ["nclt", "oxford"])
+def test_every_real_rotation_survives_the_euler_csv_readers(loaded, tmp_path, name):
+    """All rows of the shipped files: angles from SciPy (not from leader), written as NCLT
+    groundtruth / Oxford INS rows with the csv module, read back through the leader readers."""
+    for seq, (ts, poses) in loaded[name].items():
+        angles = Rotation.from_matrix(poses[:, :3, :3]).as_euler("xyz")
+        path = tmp_path / f"{seq}.csv"
+        if name == "nclt":
+            with open(path, "w", newline="") as handle:
+                csv.writer(handle).writerows(
+                    [[t, *map(repr, r)] for t, r in
+                     zip(ts.tolist(), np.column_stack([poses[:, :3, 3], angles]).tolist(),
+                         strict=True)])
+            got = nclt.read_groundtruth_csv(path).poses
+        else:
+            oxford.write_ins_csv(path, ts, poses)  # translation columns; angles replaced below
+            rows = list(csv.reader(path.open()))
+            for row, r in zip(rows[1:], angles.tolist(), strict=True):
+                row[12:15] = map(repr, r)
+            with open(path, "w", newline="") as handle:
+                csv.writer(handle).writerows(rows)
+            got = oxford.read_ins_csv(path).poses
+        # 1e-14: measured max 2.2e-15 over all shipped rows (rounding of SciPy's angles)
+        assert np.abs(got[:, :3, :3] - poses[:, :3, :3]).max() < 1e-14, seq
+        np.testing.assert_array_equal(got[:, :3, 3], poses[:, :3, 3])
 
 
 def test_qeoxford_float32_northing_quantisation_is_visible(loaded):
