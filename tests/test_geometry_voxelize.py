@@ -1,8 +1,7 @@
-"""Voxelization: one representative per voxel, cyclic azimuth, order independence, speed."""
+"""Voxelization: one representative per voxel, cyclic azimuth, order independence (speed:
+benchmarks/bench_voxelize.py)."""
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -164,18 +163,3 @@ def test_empty_input_and_errors() -> None:
         voxelize(np.zeros((2, 3)), DELTA, L, tiebreak_nk=np.zeros(3))
     with pytest.raises(GeometryError, match="values_nk"):
         voxelize(np.zeros((2, 3)), DELTA, L).gather(np.zeros(5))
-
-
-def test_120k_points_vectorised_speed() -> None:
-    """A per-point Python loop takes seconds here; the vectorised path tens of milliseconds."""
-    rng = np.random.default_rng(0)
-    cart = rng.normal(size=(120_000, 3)) * [30.0, 30.0, 2.0]
-    proj = project(cart, SCALE)
-    best = min(_timed(lambda: voxelize(proj, DELTA, L, "nearest")) for _ in range(3))
-    assert best < 0.25, f"voxelize took {best:.3f} s for 120k points"
-
-
-def _timed(fn) -> float:
-    t = time.perf_counter()
-    fn()
-    return time.perf_counter() - t

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -114,7 +115,6 @@ def test_ransac_is_deterministic_given_seed() -> None:
 
 
 def test_torch_inputs_accepted() -> None:
-    torch = pytest.importorskip("torch")
     c = make_correspondences(np.random.default_rng(4), 150, 0.3, noise=0.02)
     u = np.random.default_rng(0).random(150)
     T_np = solve_pose(c.local_n3, c.world_n3, reliability=u)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -49,7 +50,6 @@ def test_permutation_equivariance(seed: int, n: int) -> None:
 
 
 def test_torch_and_errors() -> None:
-    torch = pytest.importorskip("torch")
     u = torch.tensor([0.1, 0.3, 0.2])
     np.testing.assert_array_equal(select_reliable(u), [1, 2, 0])
     with pytest.raises(PoseError, match="1-D"):

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 from test_geometry_scans import synthetic_scan
 
@@ -21,6 +23,7 @@ from leader.geometry.se3 import (
     transform,
 )
 from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
+from tests import scenes
 
 L = ProjectionConfig().azimuth_bins
 TILT = axis_angle_to_matrix([0.3, -0.9, 0.0] / np.linalg.norm([0.3, -0.9, 0.0]), 0.15)
@@ -82,35 +85,45 @@ def _shift_match(a, b, k: int) -> tuple[np.ndarray, np.ndarray]:
     return ia, ib
 
 
-def test_features_are_yaw_invariant_exactly_without_rectification() -> None:
-    """Yaw by whole bins: azimuth indices shift cyclically, features stay. A point within float
-    rounding (~1e-13 m) of a voxel boundary could in principle switch voxel; with these fixed
-    seeds none does, so the comparison is exact."""
-    config = PreprocessConfig(rectifier="none", phase_align=False)
-    raw = _raw_scan(2, R_tilt=None)
-    k = 317
+def _offset_scan(seed: int, tilt=None) -> np.ndarray:
+    """A box-world scan whose rays are turned 0.37 of a column off the 1024-bin edges (the
+    azimuth-offset trick of tests/scenes.py): range noise moves points along their ray only,
+    so no point sits within rounding of an azimuth edge and a yaw by whole bins is exact for
+    every seed, not only for lucky ones."""
+    raw = scenes.scan(seed=seed, columns=1000, azimuth_offset=0.37 * 2 * math.pi / 1000,
+                      max_range=60.0)
+    if tilt is not None:
+        raw[:, :3] = raw[:, :3] @ tilt.T
+    return raw
+
+
+def _check_yaw_invariance(config: PreprocessConfig, raw: np.ndarray, k: int) -> None:
     rotated = raw.copy()
     rotated[:, :3] = raw[:, :3] @ rot_z(k * 2 * math.pi / L).T
     a, b = preprocess_scan(raw, config), preprocess_scan(rotated, config)
-    assert a.coords_m3.shape == b.coords_m3.shape
+    assert a.rectified == b.rectified and a.coords_m3.shape == b.coords_m3.shape
     ia, ib = _shift_match(a, b, k)
     assert len(ia) == a.coords_m3.shape[0]
     np.testing.assert_allclose(b.features_m3[ib], a.features_m3[ia], rtol=1e-6, atol=1e-6)
 
 
-def test_features_are_yaw_invariant_with_rectification() -> None:
-    """The same with Patchwork++ + RANSAC: the refit on all points makes T_plane equivariant up
-    to rounding, so voxels and features match (for these fixed seeds, as above)."""
+@settings(max_examples=8)
+@given(seed=st.integers(0, 10_000), k=st.integers(-L + 1, L - 1))
+def test_features_are_yaw_invariant_exactly_without_rectification(seed, k) -> None:
+    """Yaw by whole bins: azimuth indices shift cyclically, features stay (any seed, any k)."""
+    _check_yaw_invariance(PreprocessConfig(rectifier="none", phase_align=False),
+                          _offset_scan(seed), k)
+
+
+@settings(max_examples=6)
+@given(seed=st.integers(0, 10_000), k=st.integers(-L + 1, L - 1))
+def test_features_are_yaw_invariant_with_rectification(seed, k) -> None:
+    """The same with Patchwork++ + RANSAC on a tilted scan: the refit on all points makes
+    T_plane equivariant up to rounding, so voxels and features match."""
     config = PreprocessConfig(phase_align=False)
-    raw = _raw_scan(3)
-    k = -200
-    rotated = raw.copy()
-    rotated[:, :3] = raw[:, :3] @ rot_z(k * 2 * math.pi / L).T
-    a, b = preprocess_scan(raw, config), preprocess_scan(rotated, config)
-    assert a.rectified and b.rectified and a.coords_m3.shape == b.coords_m3.shape
-    ia, ib = _shift_match(a, b, k)
-    assert len(ia) == len(a.coords_m3)
-    np.testing.assert_allclose(b.features_m3[ib], a.features_m3[ia], rtol=1e-6, atol=1e-6)
+    raw = _offset_scan(seed, tilt=TILT)
+    assert preprocess_scan(raw, config).rectified
+    _check_yaw_invariance(config, raw, k)
 
 
 @pytest.mark.parametrize("angle_deg", [1.0, 2.8125, 33.3, -117.77])
@@ -156,10 +169,24 @@ def test_deterministic_and_fallback() -> None:
     assert np.array_equal(plain.T_plane_44, np.eye(4))
 
 
-def test_mean_reduction() -> None:
-    out = preprocess_scan(_raw_scan(6), PreprocessConfig(reduce="mean"))
-    assert out.features_m3.dtype == np.float32 and out.points_m3.shape == out.coords_m3.shape
-    assert np.all(out.features_m3[:, 2] <= 1.0)  # mean of scaled intensities
+def test_mean_reduction_against_a_hand_computed_voxel() -> None:
+    """Two points share voxel (azimuth 0, range 50, height 0) and one sits alone in azimuth
+    bin 512 (s = 1024 * 0.2 / 2 pi: atan2 = 0.001 and 0.00197 rad -> s * a / 0.2 = 0.16 and
+    0.32, bin 0; atan2 = -pi + 0.005 -> -511.2, bin 512; r_xy 10.05, 10.15 -> bin 50;
+    z 0.05, 0.15 -> bin 0)."""
+    raw = np.array([[10.05, 0.01, 0.05, 100.0], [10.15, 0.02, 0.15, 200.0],
+                    [-10.1, -0.05, 0.1, 51.0]])
+    mean = preprocess_scan(raw, PreprocessConfig(rectifier="none", phase_align=False,
+                                                 reduce="mean"))
+    np.testing.assert_array_equal(mean.coords_m3, [[0, 50, 0], [512, 50, 0]])
+    r_mean = (math.hypot(10.05, 0.01) + math.hypot(10.15, 0.02)) / 2
+    expected = [[r_mean, 0.1, 150 / 255], [math.hypot(10.1, 0.05), 0.1, 51 / 255]]
+    np.testing.assert_allclose(mean.features_m3, expected, rtol=1e-6)  # float32 features
+    np.testing.assert_allclose(mean.points_m3, [[10.1, 0.015, 0.1], [-10.1, -0.05, 0.1]],
+                               rtol=0, atol=1e-12)
+    # "nearest" keeps one of the two points, not their mean
+    near = preprocess_scan(raw, PreprocessConfig(rectifier="none", phase_align=False))
+    assert any(np.allclose(near.points_m3[0], p) for p in raw[:2, :3])
 
 
 def test_input_validation_names_the_field() -> None:

@@ -52,10 +52,19 @@ def test_training_reduces_loss(fitted):
     assert np.mean(losses[-10:]) < 0.3 * np.mean(losses[:5])
 
 
+def residual_tilt_deg(pred, yaw: float = 0.0) -> float:
+    """Angle between the rectified frame's z axis and the level sensor's, for a scan turned by
+    `yaw` (its points are rot_z(yaw) TILT level)."""
+    cos = (pred.T_plane[:3, :3] @ rot_z(yaw) @ TILT)[2, 2]
+    return float(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+
+
 def test_predict_recovers_the_fitted_pose(fitted):
     reloc, scan, _ = fitted
     pred = reloc.predict(scan)
     assert pred.rectified
+    # Patchwork++ undoes the 3.6 deg tilt: measured residual 0.003 deg.
+    assert residual_tilt_deg(pred) < 0.2
     t_err, r_err = pose_error(pred.pose, T_GT)
     # A tiny net overfit for 100 steps (warm-up + cosine): measured 0.017 m / 0.06 deg; the
     # bounds leave room for other BLAS builds, far below the metres of a wrong fit.
@@ -73,6 +82,10 @@ def test_yaw_by_multiple_of_16_bins_rotates_pose_exactly(fitted, multiple):
     theta = 16 * multiple * BIN
     R = rot_z(theta)
     base, moved = reloc.predict(scan), reloc.predict(_turned(scan, theta))
+    # Default rectifier on the tilted scan: both predictions are rectified (a turn keeps the
+    # tilt magnitude), so rectification and pose compensation are inside the exact check.
+    assert base.rectified and moved.rectified
+    assert residual_tilt_deg(base) < 0.2 and residual_tilt_deg(moved, theta) < 0.2  # measured 0.003
     expect = base.pose @ make_pose(R.T, np.zeros(3))
     # The solver iterates to a tolerance, so rounding differences end up around 1e-8.
     assert np.abs(moved.pose - expect).max() < 1e-6
@@ -95,20 +108,23 @@ def test_any_yaw_rotates_pose_exactly_with_phase_alignment(fitted, angle_deg):
     reloc, scan, _ = fitted
     theta = math.radians(angle_deg)
     base, moved = reloc.predict(scan), reloc.predict(_turned(scan, theta))
+    assert base.rectified and moved.rectified
     dt, dr = pose_error(moved.pose, base.pose @ make_pose(rot_z(-theta), np.zeros(3)))
     assert dt < 1e-6 and dr < 1e-5, (dt, dr)
 
 
 def test_without_phase_alignment_off_grid_turns_move_the_pose(fitted):
     """Control: the same model on unaligned voxels; a 2.8125 deg turn re-grids them, and the
-    pose of the 100-step fit moves (measured 0.10 m / 0.61 deg)."""
+    pose of the 100-step fit moves (measured 0.098 m / 0.61 deg; 0.04 m at 1 deg, 0.12 m at
+    33.3 deg), i.e. the exact test above is not met by accident. The upper bound says the
+    moved pose is still a fit of the scan (decimetres), not a solver failure."""
     reloc, scan, _ = fitted
     plain = Relocalizer(reloc.model, reloc.scene_center,
                         replace(reloc.preprocess, phase_align=False))
     theta = math.radians(2.8125)
     base, moved = plain.predict(scan), plain.predict(_turned(scan, theta))
     dt, _ = pose_error(moved.pose, base.pose @ make_pose(rot_z(-theta), np.zeros(3)))
-    assert dt > 1e-3, dt
+    assert 0.01 < dt < 1.0, dt
 
 
 def test_checkpoint_round_trip(fitted, tmp_path):

@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from leader.errors import GeometryError
@@ -236,11 +236,10 @@ polylines = st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size
 def test_blend_corners_starts_and_ends_on_the_polyline(pts: list, radius: float) -> None:
     xy = np.array(pts, dtype=np.float64)
     seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-    if seg.min() < 0.5:
-        return
+    assume(seg.min() >= 0.5)
     u = np.diff(xy, axis=0) / seg[:, None]
-    if len(u) > 1 and ((u[:-1] * u[1:]).sum(1) < -0.95).any():
-        return  # near-reversals are turnarounds, handled by offset_polyline
+    # near-reversals are turnarounds, handled by offset_polyline
+    assume(len(u) == 1 or not ((u[:-1] * u[1:]).sum(1) < -0.95).any())
     path = blend_corners(xy, np.ones(len(xy), dtype=bool), radius)
     np.testing.assert_allclose(path.xy_m2[0], xy[0], atol=1e-9)
     np.testing.assert_allclose(path.xy_m2[-1], xy[-1], atol=1e-6)

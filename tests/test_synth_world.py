@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+import mujoco
 import numpy as np
 import pytest
 from hypothesis import given
@@ -74,7 +75,6 @@ def test_terrain_normals_are_unit_upward_and_match_gradient() -> None:
 
 def test_terrain_matches_a_mujoco_height_field() -> None:
     """MuJoCo's hfield built from to_mujoco_hfield() is the same surface as to_mesh()."""
-    mujoco = pytest.importorskip("mujoco")
     t = generate_terrain((-20.0, -10.0, 20.0, 14.0), 2.0, seed=5)
     hf = t.to_mujoco_hfield()
     spec = mujoco.MjSpec()
