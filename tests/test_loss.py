@@ -123,3 +123,62 @@ def test_bad_shapes_raise():
         trr_loss(pred, gt, u, batch.int())
     with pytest.raises(ConfigError, match="loss"):
         get_loss("nope")
+
+
+def _equation_weights(u: torch.Tensor, batch: torch.Tensor) -> torch.Tensor:
+    """Eq. point_weight written out per point from the paper (no code shared with leader)."""
+    out = torch.empty_like(u)
+    for b in batch.unique().tolist():
+        m = batch == b
+        s = [math.atan(v) * math.log(10.0) / math.pi for v in u[m].tolist()]
+        c = [math.atan(min(max(v, -10 * math.pi), 10 * math.pi)) * math.log(10.0) / math.pi
+             for v in u[m].tolist()]
+        denom = sum(math.exp(min(si, ci)) for si, ci in zip(s, c, strict=True))
+        out[m] = torch.tensor([math.exp(max(si, ci)) / denom for si, ci in zip(s, c, strict=True)],
+                              dtype=u.dtype)
+    return out
+
+
+@given(seed=st.integers(0, 10_000), counts=sizes, u_range=st.sampled_from([50.0, 1e3, 1e6]))
+def test_weights_follow_the_equation_outside_the_clamp(seed, counts, u_range):
+    """u up to 1e6 (mostly outside [-10 pi, 10 pi]): the weights still follow eq. point_weight,
+    the max/min ratio stays <= 10 (|K_s atan u| < ln(10) / 2), and they sum to >= 1 per scan:
+    the softmax property holds exactly only inside the clamp."""
+    _, _, u, batch = _batch(seed, counts, u_range=u_range)
+    w = trr_weights(u, batch)
+    torch.testing.assert_close(w, _equation_weights(u, batch), rtol=1e-12, atol=0)
+    for b in range(len(counts)):
+        m = batch == b
+        wb = w[m]
+        assert float(wb.max() / wb.min()) <= 10.0 + 1e-9
+        outside = bool((u[m].abs() > U_CLAMP).any())
+        total = float(wb.sum())
+        assert total > 1.0 + 1e-12 if outside else total == pytest.approx(1.0, abs=1e-12)
+
+
+def test_softmax_breaks_outside_the_clamp_by_the_truncated_factor():
+    """One point above the clamp: its numerator uses the untruncated score, the denominator the
+    truncated one, so w = softmax(truncated)_i * exp(K_s (atan u - atan 10 pi))."""
+    u = torch.tensor([0.5, -2.0, 40.0], dtype=torch.float64)
+    w = trr_weights(u, torch.zeros(3, dtype=torch.int64))
+    cut = torch.atan(u.clamp(-U_CLAMP, U_CLAMP)) * K_SCALE
+    soft = torch.softmax(cut, dim=0)
+    torch.testing.assert_close(w[:2], soft[:2])
+    factor = math.exp(K_SCALE * (math.atan(40.0) - math.atan(U_CLAMP)))
+    assert factor > 1.0 + 1e-4
+    assert float(w[2]) == pytest.approx(float(soft[2]) * factor, rel=1e-12)
+
+
+def test_constants_are_the_papers():
+    # eq. scale: K_s = ln(10) / pi bounds the weight ratio at 10; eq. trunc: [-10 pi, 10 pi]
+    assert math.isclose(K_SCALE, math.log(10.0) / math.pi, rel_tol=1e-15)
+    assert math.isclose(U_CLAMP, 10.0 * math.pi, rel_tol=1e-15)
+
+
+def test_empty_batch_gives_no_scans_and_registry_specs_are_frozen():
+    empty = torch.zeros(0, 3, dtype=torch.float64)
+    none = torch.zeros(0, dtype=torch.int64)
+    for name in ("trr", "mean", "matching"):
+        assert get_loss(name).fn(empty, empty, none.double(), none).shape == (0,)
+    with pytest.raises(AttributeError):
+        get_loss("trr").fn = mean_euclidean_loss
