@@ -29,6 +29,23 @@ from tests.sparse_reference import (
 )
 
 SHAPE = (2, 8, 5, 4)  # batch, azimuth, radial, height
+
+
+@pytest.fixture(autouse=True)
+def _seeded_weights():
+    """Every torch.randn weight below is drawn from a fixed seed: failures reproduce."""
+    torch.manual_seed(0)
+
+
+def assert_output_sites(y: SparseTensor, coords_n4: torch.Tensor, stride: int) -> None:
+    """The output sites are exactly the occupied cells of the stride-``stride`` grid (computed
+    here from the stride-1 input coordinates), each once."""
+    assert y.stride == stride
+    cells = coords_n4.clone()
+    cells[:, 1:] = torch.div(cells[:, 1:], stride, rounding_mode="floor") * stride
+    expected = {tuple(c) for c in cells.tolist()}
+    got = [tuple(c) for c in y.coords.cpu().tolist()]
+    assert len(got) == len(set(got)) and set(got) == expected
 CONV_CASES = [  # kernel, stride, dilation
     (3, 1, 1), (3, 1, 2), (2, 1, 1), (2, 1, 2), (2, 2, 1), (3, 2, 1), (1, 1, 1),
 ]
@@ -45,6 +62,7 @@ def test_conv_matches_dense(kernel, stride, dilation, cyclic, in_stride, device)
     y = sparse_conv(x, w.to(device), kernel, stride, dilation, cyclic)
     x_cpu = sparse_at(coords, feats, SHAPE[1] * in_stride, in_stride)
     ref = dense_conv(densify(x_cpu, SHAPE), w, kernel, stride, dilation, cyclic)
+    assert_output_sites(y, coords, in_stride * stride)
     torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), y.stride))
 
 
@@ -59,6 +77,7 @@ def test_max_pool_matches_dense(kernel, stride, dilation, cyclic, device):
     x_cpu = sparse_at(coords, feats, SHAPE[1], 1)
     ref = dense_max_pool(densify(x_cpu, SHAPE, float("-inf")), kernel, stride, dilation,
                          cyclic)
+    assert_output_sites(y, coords, stride)
     torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), y.stride))
 
 
@@ -74,7 +93,7 @@ def test_conv_transpose_matches_dense(kernel, stride, dilation, cyclic, device):
     w = torch.randn(kernel**3, 3, 2, dtype=torch.float64)
     x_dev = SparseTensor(feats.to(device), CoordinateSpace(coords.to(device), SHAPE[1]), stride)
     y = sparse_conv_transpose(x_dev, w.to(device), kernel, stride, dilation, cyclic)
-    assert y.stride == 1
+    assert_output_sites(y, coords, 1)
     ref = dense_conv_transpose(densify(SparseTensor(feats, space, stride), coarse_shape), w,
                                kernel, stride, dilation, cyclic, SHAPE)
     torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), 1))
