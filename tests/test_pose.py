@@ -9,7 +9,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from leader.errors import PoseError
-from leader.geometry.se3 import invert, pose_error, pose_from_xyzrpy, random_pose, transform
+from leader.geometry.se3 import (
+    invert,
+    make_pose,
+    pose_error,
+    pose_from_xyzrpy,
+    random_pose,
+    rot_z,
+    transform,
+)
 from leader.pose import (
     SOLVERS,
     RansacParams,
@@ -20,10 +28,26 @@ from leader.pose import (
     sc2pcr,
     solve_pose,
 )
-from leader.pose.synthetic import make_correspondences
+from leader.pose.synthetic import Correspondences, make_correspondences
 
 METHODS = sorted(SOLVERS)
 seeds = st.integers(0, 2**32 - 1)
+
+
+def copied_scene(rng: np.random.Generator, n: int, copy_ratio: float, uniform_ratio: float,
+                 noise: float = 0.02) -> Correspondences:
+    """Structured outliers: ``copy_ratio`` of the points are matched to a second copy of the
+    scene placed wrongly (5-20 m off and turned 17-143 deg about z), a consistent rival pose,
+    and ``uniform_ratio`` to uniform points; the true pose keeps the rest."""
+    c = make_correspondences(rng, n, uniform_ratio, noise=noise)
+    offset = rng.uniform(5.0, 20.0, 2) * rng.choice([-1.0, 1.0], 2)
+    T_wrong = c.T_gt_44 @ make_pose(rot_z(rng.uniform(0.3, 2.5)), [*offset, 0.0])
+    idx = rng.choice(np.flatnonzero(c.inlier_n), round(copy_ratio * n), replace=False)
+    world = c.world_n3.copy()
+    world[idx] = transform(T_wrong, c.local_n3[idx]) + rng.normal(0.0, noise, (len(idx), 3))
+    inlier = c.inlier_n.copy()
+    inlier[idx] = False
+    return Correspondences(c.local_n3, world, c.T_gt_44, inlier)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -34,6 +58,21 @@ def test_recovers_random_pose(method: str, seed: int, n: int, outlier_ratio: flo
     T_44 = solve_pose(c.local_n3, c.world_n3, method)
     t_err, r_err = pose_error(T_44, c.T_gt_44)
     assert T_44.dtype == np.float64 and T_44.shape == (4, 4)
+    # Measured max over 40 seeds (n 100-600, 0-70 % outliers, 2 cm noise): 4.8 mm / 0.028 deg;
+    # the bounds are 10x that, far below the metres of a wrong hypothesis.
+    assert t_err < 0.05 and r_err < 0.2, (t_err, r_err)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@given(seed=seeds, copy_ratio=st.floats(0.2, 0.4))
+def test_recovers_pose_against_a_wrongly_placed_copy(method: str, seed: int,
+                                                     copy_ratio: float) -> None:
+    """Structured outliers: up to 40 % of the matches agree on a rival pose (a second copy of
+    the scene 5-20 m off), 10 % are uniform; the true pose has the rest (>= 50 %)."""
+    rng = np.random.default_rng(seed)
+    c = copied_scene(rng, 400, copy_ratio, 0.1)
+    t_err, r_err = pose_error(solve_pose(c.local_n3, c.world_n3, method), c.T_gt_44)
+    # Measured max over 30 seeds: 4.1 mm / 0.017 deg (the rival pose is >= 5 m away).
     assert t_err < 0.05 and r_err < 0.2, (t_err, r_err)
 
 
@@ -65,16 +104,30 @@ def test_refinement_nears_the_oracle_fit() -> None:
     assert np.all(refined < 0.8 * raw), (refined, raw)
 
 
-@pytest.mark.parametrize("method", METHODS)
-@given(seed=seeds, outlier_ratio=st.floats(0.0, 0.6))
-def test_rigid_equivariance(method: str, seed: int, outlier_ratio: float) -> None:
+def _check_equivariance(c: Correspondences, method: str, rng: np.random.Generator) -> None:
     """solve(T1 src, T2 dst) = T2 solve(src, dst) T1^-1."""
-    rng = np.random.default_rng(seed)
-    c = make_correspondences(rng, 200, outlier_ratio, noise=0.02)
     T1, T2 = random_pose(rng, 50.0), random_pose(rng, 50.0)
     T_a = solve_pose(transform(T1, c.local_n3), transform(T2, c.world_n3), method)
     T_b = T2 @ solve_pose(c.local_n3, c.world_n3, method) @ invert(T1)
+    # Measured max over 30 seeds at 60-70 % uniform outliers: 3.3e-13, with a rival copy
+    # 6.1e-13; 1e-6 leaves room for the refinement stopping at a pose change of 1e-9 of the
+    # point spread (tens of metres here), where two runs may stop one iteration apart.
     np.testing.assert_allclose(T_a, T_b, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@given(seed=seeds, outlier_ratio=st.floats(0.0, 0.7))
+def test_rigid_equivariance(method: str, seed: int, outlier_ratio: float) -> None:
+    rng = np.random.default_rng(seed)
+    _check_equivariance(make_correspondences(rng, 200, outlier_ratio, noise=0.02), method, rng)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@given(seed=seeds, copy_ratio=st.floats(0.2, 0.4))
+def test_rigid_equivariance_with_a_wrongly_placed_copy(method: str, seed: int,
+                                                       copy_ratio: float) -> None:
+    rng = np.random.default_rng(seed)
+    _check_equivariance(copied_scene(rng, 400, copy_ratio, 0.1), method, rng)
 
 
 @given(seed=seeds, outlier_ratio=st.floats(0.0, 0.7))
