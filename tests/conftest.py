@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 # "ci": fixed seed (derandomized), enough examples to mean something on 2 cores.
 settings.register_profile(
@@ -16,6 +16,14 @@ settings.register_profile(
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     print_blob=True,
+)
+# "mutation" (tools/mutation.py): the ci examples, but a failure is not shrunk and nothing is
+# stored, so a killed mutant costs one failing example, not minutes of shrinking.
+settings.register_profile(
+    "mutation",
+    parent=settings.get_profile("ci"),
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
+    database=None,
 )
 settings.register_profile("dev", max_examples=10, deadline=None)
 settings.register_profile("thorough", max_examples=300, deadline=None)

@@ -50,12 +50,16 @@ def test_output_coords_match_the_network(samples):
 
 
 def test_training_lowers_the_loss_and_writes_results(samples, tmp_path):
+    """A fixed batch (all three scans in every step), so successive losses differ only by
+    learning, not by which scans were drawn."""
     s, center = samples
-    result = train(_config(), s, PRE, center, tmp_path, progress=False)
+    result = train(_config(batch_size=3, epochs=8), s, PRE, center, tmp_path, progress=False)
     assert result.steps == 8
-    assert np.mean(result.losses[-2:]) < np.mean(result.losses[:2])
+    # Measured on this batch: 21.1 -> 8.3 (ratio 0.39, seed 1); with shuffled batches of 2 the
+    # step-to-step spread was +-30 %, which is why the margin is on a fixed batch.
+    assert result.losses[-1] < 0.6 * result.losses[0], result.losses
     saved = json.loads((tmp_path / "train_config.json").read_text())
-    assert saved["preset"] == "tiny" and saved["epochs"] == 4
+    assert saved["preset"] == "tiny" and saved["epochs"] == 8 and saved["batch_size"] == 3
     ckpt = load_checkpoint(result.checkpoint)
     np.testing.assert_array_equal(ckpt.scene_center, center)
     assert ckpt.extra["steps"] == 8

@@ -10,7 +10,8 @@ when the tests fail (or time out), *survives* when they pass. Strings, f-strings
 annotations are not mutated (messages and type hints do not change behaviour).
 
 The tests run in a scratch copy of the repository (the working tree is never written), with the
-fixed-seed hypothesis profile `ci` so that a rerun gives the same verdicts.
+hypothesis profile `mutation` (the fixed-seed `ci` examples, failures not shrunk) so that a
+rerun gives the same verdicts. `--only` reruns chosen mutants (e.g. last run's survivors).
 """
 
 from __future__ import annotations
@@ -194,16 +195,22 @@ def _module_files(target: str) -> list[Path]:
     return sorted(path.glob("*.py")) if path.is_dir() else [path]
 
 
-def mutate_module(path: Path, scratch: Path, tests: list[str], timeout_s: float) -> list[Mutant]:
-    """Run every mutant of one module; the scratch copy is restored afterwards."""
+def mutate_module(path: Path, scratch: Path, tests: list[str], timeout_s: float,
+                  previous: dict[int, str] | None = None) -> list[Mutant]:
+    """Run the mutants of one module (only those `previous` does not mark killed, when given);
+    the scratch copy is restored afterwards."""
     from tqdm import tqdm
 
     rel = path.relative_to(ROOT)
     original = path.read_text()
     tree = ast.parse(original)
     sites = mutation_sites(tree)
+    todo = [s for s in sites if previous is None or previous.get(s.index) == "survived"]
+    for site in sites:
+        if site not in todo:
+            site.verdict = previous[site.index] if previous else ""
     try:
-        for site in tqdm(sites, desc=str(rel), unit="mutant"):
+        for site in tqdm(todo, desc=str(rel), unit="mutant"):
             (scratch / rel).write_text(mutated_source(tree, site.index))
             site.verdict, site.seconds = run_tests(scratch, tests, timeout_s)
     finally:
@@ -231,14 +238,25 @@ def _summary(name: str, sites: list[Mutant]) -> dict:
             "survivors": survivors}  # fmt: skip
 
 
+def _previous_verdicts(report: Path) -> dict[str, dict[int, str]]:
+    """module -> {index: 'survived'} for the survivors, 'killed' for the rest of the sites."""
+    out: dict[str, dict[int, str]] = {}
+    for entry in json.loads(report.read_text()):
+        survivors = {s["index"] for s in entry["survivors"]}
+        out[entry["module"]] = {i: ("survived" if i in survivors else "killed")
+                                for i in range(entry["mutants"])}
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("target", help="a module file or a package directory")
     parser.add_argument("--tests", nargs="+", required=True, help="the covering test files")
     parser.add_argument("--out", type=Path, default=Path("/tmp/leader-mutation"))
     parser.add_argument("--timeout", type=float, default=0.0, help="per mutant; 0: 5x baseline")
+    parser.add_argument("--only", type=Path, help="a previous report: rerun its survivors only")
     args = parser.parse_args()
-    os.environ["HYPOTHESIS_PROFILE"] = "ci"
+    os.environ["HYPOTHESIS_PROFILE"] = "mutation"  # ci examples, no shrinking
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _preimport()
     scratch = args.out / "repo"
@@ -247,13 +265,16 @@ def main() -> None:
     if verdict != "survived":
         sys.exit(f"the unmutated tests do not pass ({verdict}); fix them first")
     timeout_s = args.timeout or max(10.0, 5 * baseline_s)
+    previous = _previous_verdicts(args.only) if args.only else {}
     report = []
     for path in _module_files(args.target):
-        sites = mutate_module(path, scratch, args.tests, timeout_s)
-        report.append(_summary(str(path.relative_to(ROOT)), sites))
-        print(f"{report[-1]['module']}: {report[-1]['killed']}/{len(sites)} killed", flush=True)
-    name = args.target.strip("/").replace("/", "_")
-    (args.out / f"{name}.json").write_text(json.dumps(report, indent=1))
+        name = str(path.relative_to(ROOT))
+        sites = mutate_module(path, scratch, args.tests, timeout_s, previous.get(name))
+        report.append(_summary(name, sites))
+        print(f"{name}: {report[-1]['killed']}/{len(sites)} killed", flush=True)
+        # written after every module, so a long package run can be read while it goes on
+        stem = args.target.strip("/").replace("/", "_")
+        (args.out / f"{stem}.json").write_text(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":
