@@ -182,3 +182,12 @@ def test_empty_batch_gives_no_scans_and_registry_specs_are_frozen():
         assert get_loss(name).fn(empty, empty, none.double(), none).shape == (0,)
     with pytest.raises(AttributeError):
         get_loss("trr").fn = mean_euclidean_loss
+
+
+def test_mean_loss_of_single_point_and_empty_scans():
+    """A one-point scan's mean is its error; an empty scan (num_scans larger) gives 0."""
+    pred, gt, u, _ = _batch(11, [3])
+    batch = torch.tensor([0, 0, 2], dtype=torch.int64)  # scan 1 empty, scan 2 one point
+    err = torch.linalg.vector_norm(pred - gt, dim=1)
+    got = mean_euclidean_loss(pred, gt, u, batch, num_scans=3)
+    torch.testing.assert_close(got, torch.stack([err[:2].mean(), err.new_zeros(()), err[2]]))

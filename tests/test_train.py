@@ -55,9 +55,11 @@ def test_training_lowers_the_loss_and_writes_results(samples, tmp_path):
     s, center = samples
     result = train(_config(batch_size=3, epochs=8), s, PRE, center, tmp_path, progress=False)
     assert result.steps == 8
-    # Measured on this batch: 21.1 -> 8.3 (ratio 0.39, seed 1); with shuffled batches of 2 the
-    # step-to-step spread was +-30 %, which is why the margin is on a fixed batch.
+    # Measured on this batch, seeds 1-3: last/first 0.38, 0.36, 0.41, every step lower (the
+    # smallest drop 0.57 on losses ~10); with shuffled batches of 2 successive losses jumped by
+    # up to +30 % (20.2 -> 26.4), which is why the margins are taken on a fixed batch.
     assert result.losses[-1] < 0.6 * result.losses[0], result.losses
+    assert np.all(np.diff(result.losses) < 0), result.losses
     saved = json.loads((tmp_path / "train_config.json").read_text())
     assert saved["preset"] == "tiny" and saved["epochs"] == 8 and saved["batch_size"] == 3
     ckpt = load_checkpoint(result.checkpoint)

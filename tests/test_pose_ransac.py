@@ -1,0 +1,89 @@
+"""RANSAC's parts against hand-computed values: sampling, triangle shape, adaptive count."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from leader.errors import PoseError
+from leader.geometry.se3 import random_pose, transform
+from leader.pose import RansacParams, RefineParams, ransac
+
+
+def test_triplets_are_distinct_and_uniform_over_ordered_triplets():
+    n, count = 4, 240_000
+    idx = ransac.draw_triplets(np.random.default_rng(0), n, count)
+    assert idx.dtype == np.int64 and idx.shape == (count, 3)
+    assert idx.min() == 0 and idx.max() == n - 1
+    assert np.all((idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2]))
+    keys, freq = np.unique(idx, axis=0, return_counts=True)
+    assert {tuple(k) for k in keys.tolist()} == set(itertools.permutations(range(n), 3))
+    # 24 ordered triplets, p = 1/24: the binomial std of a frequency is 4e-4; bound 5 std
+    assert np.abs(freq / count - 1 / 24).max() < 2e-3
+
+
+def test_well_shaped_thresholds_on_a_hand_triangle():
+    # Right isosceles, legs 1: longest side^2 = 2, 2 * area = |e1 x e2| = 1 -> ratio 0.5.
+    tri = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
+    assert ransac.well_shaped(tri, 0.49, 1e-3)[0]
+    assert not ransac.well_shaped(tri, 0.5, 1e-3)[0]  # strict
+    assert ransac.well_shaped(tri, 0.1, 1.41)[0]
+    assert not ransac.well_shaped(tri, 0.1, math.sqrt(2.0) + 1e-12)[0]
+    line = np.array([[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]])
+    assert not ransac.well_shaped(line, 1e-9, 1e-3)[0]
+    # the longest side can be any of the three edges
+    for perm in itertools.permutations(range(3)):
+        assert ransac.well_shaped(tri[:, list(perm)], 0.49, 1e-3)[0]
+        assert not ransac.well_shaped(tri[:, list(perm)], 0.51, 1e-3)[0]
+
+
+def test_required_iterations_hand_values():
+    # log(1 - 0.99) / log(1 - 0.5^3) = -4.60517 / -0.133531 = 34.487
+    assert ransac.required_iterations(0.5, 0.99) == pytest.approx(34.487, abs=1e-3)
+    assert ransac.required_iterations(1.0, 0.99) == 0.0
+    assert ransac.required_iterations(0.0, 0.99) == math.inf
+    assert ransac.required_iterations(0.1, 0.999) == pytest.approx(6904.3, abs=0.1)
+
+
+def _count_draws(monkeypatch) -> list[int]:
+    counts: list[int] = []
+    real = ransac.draw_triplets
+
+    def recording(rng, n, count):
+        counts.append(count)
+        return real(rng, n, count)
+
+    monkeypatch.setattr(ransac, "draw_triplets", recording)
+    return counts
+
+
+def test_adaptive_stopping_after_one_batch_when_all_agree(monkeypatch):
+    rng = np.random.default_rng(1)
+    src = rng.uniform(-20, 20, (200, 3))
+    T = random_pose(rng, 30.0)
+    counts = _count_draws(monkeypatch)
+    p = RansacParams(batch_size=64, refine=RefineParams(enabled=False))
+    np.testing.assert_allclose(ransac.solve_ransac(src, transform(T, src), params=p), T,
+                               atol=1e-9)
+    assert counts == [64]  # w = 1: the required count is 0 after the first batch
+
+
+def test_iterations_are_capped_in_batches(monkeypatch):
+    rng = np.random.default_rng(2)
+    src = rng.uniform(-20, 20, (300, 3))
+    dst = transform(random_pose(rng, 30.0), src)
+    dst[30:] = rng.uniform(-50, 50, (270, 3))  # 10 % inliers: ~6900 samples required
+    counts = _count_draws(monkeypatch)
+    p = RansacParams(max_iterations=600, batch_size=256, refine=RefineParams(enabled=False))
+    ransac.best_hypothesis(src, dst, p)
+    assert counts == [256, 256, 88]
+
+
+def test_degenerate_samples_report_how_many_were_drawn():
+    line = np.outer(np.linspace(-10, 10, 30), [1.0, 2.0, 0.5])
+    p = RansacParams(max_iterations=500, batch_size=200)
+    with pytest.raises(PoseError, match=r"ransac: all 500 samples were degenerate"):
+        ransac.best_hypothesis(line, line + 1.0, p)
