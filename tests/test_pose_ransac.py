@@ -87,3 +87,30 @@ def test_degenerate_samples_report_how_many_were_drawn():
     p = RansacParams(max_iterations=500, batch_size=200)
     with pytest.raises(PoseError, match=r"ransac: all 500 samples were degenerate"):
         ransac.best_hypothesis(line, line + 1.0, p)
+
+
+def test_squared_residuals_equal_the_direct_formula():
+    """The (B, 15) x (15, N) expansion equals |R p + t - q|^2 computed point by point, also
+    with world points at UTM magnitude (the centring keeps the cancellation small)."""
+    from leader.pose import score
+
+    rng = np.random.default_rng(3)
+    src = rng.uniform(-40, 40, (50, 3))
+    dst = rng.uniform(-40, 40, (50, 3)) + np.array([6.2e5, 5.7357e6, -110.0])
+    T = np.stack([random_pose(rng, 30.0) for _ in range(4)])
+    T[:, :3, 3] += np.array([6.2e5, 5.7357e6, -110.0])
+    direct = np.stack([((src @ Tb[:3, :3].T + Tb[:3, 3] - dst) ** 2).sum(1) for Tb in T])
+    got = score.squared_residuals(src, dst, T)
+    # residuals 92..1.6e4 m^2; the direct formula itself rounds t ~ 5.7e6 m to ~1e-9 m, so the
+    # two differ by up to 1.3e-7 m^2 (measured), i.e. ~1e-11 relative: bound 1e-9 relative
+    np.testing.assert_allclose(got, direct, rtol=1e-9, atol=0)
+    assert np.all(got >= 0)
+
+
+def test_truncated_score_hand_values():
+    from leader.pose import score
+
+    r2 = np.array([[0.0, 1.0, 4.0, 9.0], [2.25, 2.25, 100.0, 0.0]])
+    # tau = 3: 1 - r^2 / 9, clipped at 0 -> (1 + 8/9 + 5/9 + 0), (0.75 + 0.75 + 0 + 1)
+    np.testing.assert_allclose(score.truncated_score(r2, 3.0), [1 + 8 / 9 + 5 / 9, 2.5],
+                               rtol=1e-15)
