@@ -250,3 +250,36 @@ def test_batched_pose_to_euler_matches_se3_including_gimbal_lock():
     for row, T in zip(batch, poses, strict=True):
         np.testing.assert_allclose(row, se3.xyzrpy_from_pose(T), atol=1e-12)
         np.testing.assert_allclose(se3.pose_from_xyzrpy(*row), T, atol=1e-12)
+
+
+def test_range_limits_are_exact_and_errors_name_the_bad_point(tmp_path):
+    """Raw 65535 (227.675 m) and 0 (-100 m) are valid, raw 65536 (227.68 m) is not (it would
+    wrap to 0 in uint16); the message names the first bad point, not a valid edge point."""
+    path = tmp_path / "6.bin"
+    nclt.write_velodyne_sync(path, [[227.675, -100.0, 0.0]])
+    np.testing.assert_allclose(nclt.read_velodyne_sync(path).points[0], [227.675, -100.0, 0.0],
+                               atol=1e-9)
+    with pytest.raises(FormatError, match=r"coordinates in \[-100.0, 227.675\] m"):
+        nclt.write_velodyne_sync(path, [[227.68, 0.0, 0.0]])
+    with pytest.raises(FormatError, match=r"point \[228.0, 0.0, 0.0\]"):
+        nclt.write_velodyne_sync(path, [[-100.0, 0.0, 0.0], [227.675, 0, 0], [228.0, 0.0, 0.0]])
+    with pytest.raises(FormatError, match="finite values"):
+        nclt.write_velodyne_sync(path, [[np.inf, 0.0, 0.0]])
+
+
+def test_hits_writer_rejects_out_of_range_points_by_default(tmp_path):
+    scan = base.Scan(np.array([[300.0, 0.0, 0.0]]), np.zeros(1, np.uint8), np.zeros(1, np.uint8))
+    with pytest.raises(FormatError, match="clip=True"):
+        nclt.write_velodyne_hits(tmp_path / "h.bin", [nclt.HitsPacket(1, scan)])
+    nclt.write_velodyne_hits(tmp_path / "h.bin", [nclt.HitsPacket(1, scan)], clip=True)
+    (packet,) = nclt.iter_velodyne_hits(tmp_path / "h.bin")
+    assert packet.scan.points[0, 0] == pytest.approx(227.675)
+
+
+def test_groundtruth_nan_in_any_pose_column_is_dropped(tmp_path):
+    path = tmp_path / "gt.csv"
+    rows = ["100,1,2,3,0,0,0"] + [",".join("nan" if c == k else "1" for c in range(1, 7))
+                                  .join([f"{200 + k},", ""]) for k in range(1, 7)]
+    path.write_text("\n".join(rows))
+    gt = nclt.read_groundtruth_csv(path)
+    assert gt.n_nan_rows == 6 and gt.utimes.tolist() == [100]
