@@ -196,8 +196,8 @@ def _module_files(target: str) -> list[Path]:
 
 
 def mutate_module(path: Path, scratch: Path, tests: list[str], timeout_s: float,
-                  previous: dict[int, str] | None = None) -> list[Mutant]:
-    """Run the mutants of one module (only those `previous` does not mark killed, when given);
+                  previous: dict[int, str] | None = None, every: int = 1) -> list[Mutant]:
+    """Run the mutants of one module (only the survivors in `previous`, when given);
     the scratch copy is restored afterwards."""
     from tqdm import tqdm
 
@@ -205,10 +205,12 @@ def mutate_module(path: Path, scratch: Path, tests: list[str], timeout_s: float,
     original = path.read_text()
     tree = ast.parse(original)
     sites = mutation_sites(tree)
-    todo = [s for s in sites if previous is None or previous.get(s.index) == "survived"]
+    if every > 1:  # a deterministic sample: every k-th site
+        sites = sites[::every]
+    todo = [s for s in sites if previous is None or s.index in previous]
     for site in sites:
         if site not in todo:
-            site.verdict = previous[site.index] if previous else ""
+            site.verdict = previous.get(site.index, "killed") if previous is not None else ""
     try:
         for site in tqdm(todo, desc=str(rel), unit="mutant"):
             (scratch / rel).write_text(mutated_source(tree, site.index))
@@ -239,13 +241,9 @@ def _summary(name: str, sites: list[Mutant]) -> dict:
 
 
 def _previous_verdicts(report: Path) -> dict[str, dict[int, str]]:
-    """module -> {index: 'survived'} for the survivors, 'killed' for the rest of the sites."""
-    out: dict[str, dict[int, str]] = {}
-    for entry in json.loads(report.read_text()):
-        survivors = {s["index"] for s in entry["survivors"]}
-        out[entry["module"]] = {i: ("survived" if i in survivors else "killed")
-                                for i in range(entry["mutants"])}
-    return out
+    """module -> {index: 'survived'} of its survivors (every other site ran was killed)."""
+    return {entry["module"]: {s["index"]: "survived" for s in entry["survivors"]}
+            for entry in json.loads(report.read_text())}
 
 
 def main() -> None:
@@ -255,6 +253,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("/tmp/leader-mutation"))
     parser.add_argument("--timeout", type=float, default=0.0, help="per mutant; 0: 5x baseline")
     parser.add_argument("--only", type=Path, help="a previous report: rerun its survivors only")
+    parser.add_argument("--every", type=int, default=1, help="sample every k-th site only")
     args = parser.parse_args()
     os.environ["HYPOTHESIS_PROFILE"] = "mutation"  # ci examples, no shrinking
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -269,7 +268,8 @@ def main() -> None:
     report = []
     for path in _module_files(args.target):
         name = str(path.relative_to(ROOT))
-        sites = mutate_module(path, scratch, args.tests, timeout_s, previous.get(name))
+        sites = mutate_module(path, scratch, args.tests, timeout_s, previous.get(name),
+                              args.every)
         report.append(_summary(name, sites))
         print(f"{name}: {report[-1]['killed']}/{len(sites)} killed", flush=True)
         # written after every module, so a long package run can be read while it goes on
