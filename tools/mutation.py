@@ -215,6 +215,7 @@ def mutate_module(path: Path, scratch: Path, tests: list[str], timeout_s: float,
         for site in tqdm(todo, desc=str(rel), unit="mutant"):
             (scratch / rel).write_text(mutated_source(tree, site.index))
             site.verdict, site.seconds = run_tests(scratch, tests, timeout_s)
+            tqdm.write(f"{rel}:{site.index} line {site.line} {site.what}: {site.verdict}")
     finally:
         (scratch / rel).write_text(original)
     return sites
