@@ -110,3 +110,19 @@ def test_compensate_rejects_non_rigid() -> None:
     with pytest.raises(PoseError, match=r"T_star_44: expected a \(4, 4\)"):
         compensate_pose(np.eye(3), np.eye(4))
     assert np.allclose(compensate_pose(np.eye(4), invert(np.eye(4))), np.eye(4))
+
+
+def test_batch_weights_are_normalised_and_zero_rows_fall_back_to_uniform():
+    """Entry 0: all-zero weights = the uniform fit; entry 1: weights scaled by 7 = the same
+    fit; entry 2: one zero weight drops that (corrupted) correspondence exactly."""
+    rng = np.random.default_rng(12)
+    src = rng.uniform(-10, 10, (3, 6, 3))
+    T_true = random_pose(rng, 20.0)
+    dst = src @ T_true[:3, :3].T + T_true[:3, 3] + rng.normal(0, 0.01, (3, 6, 3))
+    dst[2, 0] += 50.0
+    w = np.stack([np.zeros(6), np.full(6, 7.0), np.r_[0.0, np.ones(5)]])
+    got = kabsch_batch(src, dst, w)
+    uniform = kabsch_batch(src, dst)
+    np.testing.assert_allclose(got[:2], uniform[:2], atol=1e-12)
+    np.testing.assert_allclose(got[2], kabsch_batch(src[2:, 1:], dst[2:, 1:])[0], atol=1e-12)
+    assert np.all(np.isfinite(got))
