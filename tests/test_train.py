@@ -50,12 +50,18 @@ def test_output_coords_match_the_network(samples):
 
 
 def test_training_lowers_the_loss_and_writes_results(samples, tmp_path):
+    """A fixed batch (all three scans in every step), so successive losses differ only by
+    learning, not by which scans were drawn."""
     s, center = samples
-    result = train(_config(), s, PRE, center, tmp_path, progress=False)
+    result = train(_config(batch_size=3, epochs=8), s, PRE, center, tmp_path, progress=False)
     assert result.steps == 8
-    assert np.mean(result.losses[-2:]) < np.mean(result.losses[:2])
+    # Measured on this batch, seeds 1-3: last/first 0.38, 0.36, 0.41, every step lower (the
+    # smallest drop 0.57 on losses ~10); with shuffled batches of 2 successive losses jumped by
+    # up to +30 % (20.2 -> 26.4), which is why the margins are taken on a fixed batch.
+    assert result.losses[-1] < 0.6 * result.losses[0], result.losses
+    assert np.all(np.diff(result.losses) < 0), result.losses
     saved = json.loads((tmp_path / "train_config.json").read_text())
-    assert saved["preset"] == "tiny" and saved["epochs"] == 4
+    assert saved["preset"] == "tiny" and saved["epochs"] == 8 and saved["batch_size"] == 3
     ckpt = load_checkpoint(result.checkpoint)
     np.testing.assert_array_equal(ckpt.scene_center, center)
     assert ckpt.extra["steps"] == 8
