@@ -109,14 +109,50 @@ def eval_command(
     phase_passes: Annotated[int, typer.Option(
         help="Encode each scan at K sub-grid phase offsets and solve once on the pooled "
              "correspondences (K x the network time).")] = 1,
+    select_ratio: Annotated[float, typer.Option(
+        help="Fraction of the most reliable points the solver gets (eq. selection); 1.0 "
+             "turns TRR at test off.")] = 0.5,
 ) -> None:
     """Relocalize every frame of a split and report the pose errors."""
     from leader.data.specs import load_spec
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
 
-    config = EvalConfig(split, every, limit, solver, yaw, seed, phase_passes)
+    config = EvalConfig(split, every, limit, solver, yaw, seed, phase_passes,
+                        select_ratio=select_ratio)
     report = evaluate_checkpoint(checkpoint, load_spec(dataset), root, out, config)
     print_report(report.per_sequence | {"all": report.overall})
+
+
+@app.command("ablate")
+def ablate_command(
+    dataset: DatasetOpt,
+    root: RootOpt,
+    out: Annotated[Path, typer.Option(help="Output folder (runs, evaluations and tables are "
+                                           "reused when present).")],
+    study: Annotated[list[str] | None, typer.Option(
+        help="Study to run (repeatable): table3 | s4 | table5 | s1 | s3; default all.")
+    ] = None,
+    quick: Annotated[bool, typer.Option(
+        help="2-CPU setting: tiny network, 300 steps on a 16-frame stretch (+3 moved "
+             "copies), the test frames along it.")] = False,
+    device: str = "cpu",
+    seed: Annotated[int, typer.Option(help="Seed of the random perturbations.")] = 0,
+) -> None:
+    """The paper's ablation and robustness tables (Table 3, 5, S1, S3, S4) on a dataset."""
+    from dataclasses import replace
+
+    from leader.data.specs import load_spec
+    from leader.eval.ablate import FULL, QUICK, run_ablation
+    from leader.eval.ablate.setting import with_overrides
+
+    setting = replace(with_overrides(QUICK if quick else FULL, device=device), seed=seed)
+    result = run_ablation(load_spec(dataset), root, out, setting, study or ())
+    for table in result.tables:
+        Console().print(table.rich())
+        for note in table.notes:
+            Console().print(f"[dim]{note}[/]")
+    console.print(f"tables: {out / 'ablation.md'}, numbers: {out / 'ablation.json'} "
+                  f"({result.seconds['total']:.0f} s)")
 
 
 @app.command()

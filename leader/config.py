@@ -12,20 +12,29 @@ from leader.errors import ConfigError
 
 T = TypeVar("T")
 
+# Voxel grids (leader.geometry.grids): the paper's cylindrical Spatial Transformation, or plain
+# Cartesian voxels for its "w/o ST" ablation (Table 3).
+GRID_KINDS = ("cylindrical", "cartesian")
+
 
 @dataclass(frozen=True)
 class ProjectionConfig:
     """Spatial transformation parameters (paper eq. geo_proj and the voxelization after it).
 
     ``azimuth_bins`` is L_x = 2*pi*s/delta, so the scale is s = L_x * delta / (2*pi).
+    ``grid`` "cartesian" voxelizes the rectified (x, y, z) with the same delta instead (no
+    projection, no cyclic axis; ``azimuth_bins`` is then unused).
     """
 
     voxel_size: float = 0.2
     azimuth_bins: int = 1024
     min_range: float = 1.0
     max_range: float = 100.0
+    grid: str = "cylindrical"
 
     def __post_init__(self) -> None:
+        if self.grid not in GRID_KINDS:
+            raise ConfigError(f"grid: expected one of {GRID_KINDS}, got {self.grid!r}")
         if not self.voxel_size > 0:
             raise ConfigError(f"voxel_size: expected > 0, got {self.voxel_size}")
         if self.azimuth_bins < 2:

@@ -1,7 +1,8 @@
 """Scan preprocessing shared by training and inference (paper Sec. 3.2, Spatial Transformation).
 
 ``preprocess_scan``: range filter -> ground rectification -> cylindrical projection (eq.
-geo_proj) -> voxelization -> yaw-invariant features f_i = [y^v, z^v, I^v]. Training targets
+geo_proj; or none, ``projection.grid = "cartesian"``, Table 3 "w/o ST") -> voxelization ->
+yaw-invariant features f_i = [y^v, z^v, I^v]. Training targets
 and inference both start from its output, so the two cannot drift apart.
 
 Frames: ``points_m3`` are the kept points in the RECTIFIED sensor frame, p' = T_plane p.
@@ -19,7 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from leader.config import ProjectionConfig
 from leader.errors import ConfigError, GeometryError
-from leader.geometry.cylindrical import project, range_filter
+from leader.geometry.cylindrical import range_filter
+from leader.geometry.grids import get_grid
 from leader.geometry.phase import align_phase
 from leader.geometry.rectify import RECTIFIERS, Rectification, RectifyConfig, make_rectifier
 from leader.geometry.se3 import invert, make_pose, rot_z
@@ -54,6 +56,9 @@ class PreprocessConfig:
             raise ConfigError(f"reduce: expected one of {REDUCE_MODES}, got {self.reduce!r}")
         if not (np.isfinite(self.intensity_scale) and self.intensity_scale >= 0):
             raise ConfigError(f"intensity_scale: expected >= 0, got {self.intensity_scale}")
+        if self.phase_align and self.projection.grid != "cylindrical":
+            raise ConfigError("phase_align: aligns the azimuth of the cylindrical grid; set "
+                              f"phase_align=False with projection.grid={self.projection.grid!r}")
         if self.phase_bins < 1 or self.projection.azimuth_bins % self.phase_bins:
             raise ConfigError(f"phase_bins: expected a divisor of projection.azimuth_bins="
                               f"{self.projection.azimuth_bins}, got {self.phase_bins}")
@@ -117,15 +122,19 @@ def voxelize_scan(
     """Voxelize projected points; intensity and Cartesian points break exact ties."""
     p = config.projection
     tiebreak_n4 = np.column_stack([intensity_n, rect_n3])
-    return voxelize(proj_n3, p.voxel_size, p.azimuth_bins, config.reduce, tiebreak_n4)
+    return voxelize(proj_n3, p.voxel_size, get_grid(p).period(p), config.reduce, tiebreak_n4)
 
 
-def scan_features(grid: VoxelGrid, intensity_n: F64) -> NDArray[np.float32]:
-    """f_i = [y^v, z^v, I^v]: horizontal range, height, intensity (all yaw-invariant)."""
+def scan_features(grid: VoxelGrid, intensity_n: F64,
+                  projection: ProjectionConfig | None = None) -> NDArray[np.float32]:
+    """f_i = [y^v, z^v, I^v]: horizontal range, height, intensity (all yaw-invariant).
+
+    The Cartesian grid (``projection.grid``) gets the same three features of its voxels.
+    """
+    p = projection or ProjectionConfig()
+    rz_m2 = get_grid(p).radial_height(grid.values_m3, p)
     intensity_m = grid.gather(intensity_n)
-    return np.column_stack([grid.values_m3[:, 1], grid.values_m3[:, 2], intensity_m]).astype(
-        np.float32
-    )
+    return np.column_stack([rz_m2[:, 0], rz_m2[:, 1], intensity_m]).astype(np.float32)
 
 
 def preprocess_scan(points_xyzi_n4: ArrayLike, config: PreprocessConfig) -> PreprocessedScan:
@@ -151,11 +160,12 @@ def preprocess_turns(points_xyzi_n4: ArrayLike, config: PreprocessConfig,
             R_33 = rot_z(float(angle))
             points_n3 = points_n3 @ np.ascontiguousarray(R_33.T)
             T_plane_44 = make_pose(R_33, np.zeros(3)) @ T_plane_44
-        grid = voxelize_scan(project(points_n3, config.projection.scale), intensity_n,
+        grid_kind = get_grid(config.projection)
+        grid = voxelize_scan(grid_kind.project(points_n3, config.projection), intensity_n,
                              points_n3, config)
         scans.append(PreprocessedScan(
             coords_m3=grid.coords_m3,
-            features_m3=scan_features(grid, intensity_n),
+            features_m3=scan_features(grid, intensity_n, config.projection),
             points_m3=np.asarray(grid.gather(points_n3), dtype=np.float64),
             T_plane_44=T_plane_44,
             rectified=rect.ok,

@@ -21,9 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 from leader.checkpoint import load_checkpoint
 from leader.config import ProjectionConfig
 from leader.errors import ConfigError
-from leader.geometry.cylindrical import unproject
+from leader.geometry.grids import voxel_points
 from leader.geometry.se3 import rot_z
-from leader.geometry.voxelize import voxel_centres
+from leader.loss import get_loss
 from leader.model.network import LeaderNet, NetworkOutput
 from leader.pose import RansacParams, SC2PCRParams, compensate_pose, select_reliable, solve_pose
 from leader.preprocess import PreprocessConfig, PreprocessedScan, preprocess_turns
@@ -80,8 +80,7 @@ class _Timer:
 
 def recover_local_points(coords_m3: ArrayLike, stride: int, projection: ProjectionConfig) -> F64:
     """Eq. inv_proj on encoder-output voxel centres q = (C + stride/2) * delta."""
-    q_m3 = voxel_centres(coords_m3, projection.voxel_size, stride)
-    return unproject(q_m3, projection.scale)
+    return voxel_points(coords_m3, stride, projection)
 
 
 def regress(model: LeaderNet, scan: PreprocessedScan) -> NetworkOutput:
@@ -101,8 +100,10 @@ class Relocalizer:
 
     def __init__(self, model: LeaderNet, scene_center: ArrayLike = (0.0, 0.0, 0.0),
                  preprocess: PreprocessConfig | None = None,
-                 inference: InferenceConfig | None = None) -> None:
+                 inference: InferenceConfig | None = None, loss: str = "trr") -> None:
         tune_cpu_allocator()
+        # The training loss says how the fourth output reads as reliability (matching: -u).
+        self.reliability = get_loss(loss).reliability
         self.model = model.eval()
         self.scene_center = np.asarray(scene_center, dtype=np.float64).reshape(3)
         self.preprocess = preprocess or PreprocessConfig(projection=model.config.projection)
@@ -119,7 +120,8 @@ class Relocalizer:
 
         ckpt = load_checkpoint(path)
         preprocess = replace(ckpt.preprocess, **preprocess_overrides)
-        return cls(ckpt.build_model(device), ckpt.scene_center, preprocess, inference)
+        loss = ckpt.extra.get("train", {}).get("loss", "trr")
+        return cls(ckpt.build_model(device), ckpt.scene_center, preprocess, inference, loss)
 
     def predict(self, points_xyzi: ArrayLike) -> Prediction:
         """Relocalize one scan of (N, 4) points x, y, z, intensity in the sensor frame."""
@@ -136,12 +138,23 @@ class Relocalizer:
                                        self.inference.min_points)
         scan = scans[0]
         with timer("solve"):  # eq. ransac, then eq. pose_comp
-            T_star = solve_pose(local_m3[selected], world_m3[selected], self.inference.solver,
-                                reliability=u_m[selected], params=self.inference.solver_params)
+            T_star = self._solve(local_m3[selected], world_m3[selected], u_m[selected])
             pose = compensate_pose(T_star, scan.T_plane_44)
         timer.ms["total"] = sum(timer.ms.values())
         return Prediction(pose, T_star, scan.T_plane_44, scan.rectified, coords_m3, local_m3,
                           world_m3, u_m, selected, timer.ms)
+
+    def _solve(self, local_k3: F64, world_k3: F64, u_k: NDArray[np.float32]) -> F64:
+        return solve_pose(local_k3, world_k3, self.inference.solver, reliability=u_k,
+                          params=self.inference.solver_params)
+
+    def solve_subset(self, pred: Prediction, indices: ArrayLike) -> F64:
+        """The sensor pose solved from the correspondences ``indices`` of ``pred`` alone
+        (e.g. one reliability quartile, supplementary Table S3); raises PoseError."""
+        idx = np.asarray(indices, dtype=np.int64)
+        T_star = self._solve(pred.local_points[idx], pred.scene_coords[idx],
+                             pred.reliability[idx])
+        return compensate_pose(T_star, pred.T_plane)
 
     def _correspondences(self, outs: list[NetworkOutput], turns: list[float]
                          ) -> tuple[NDArray[np.int64], F64, F64, NDArray[np.float32]]:
@@ -155,5 +168,5 @@ class Relocalizer:
             coords.append(c_m3)
             local.append(p_m3)
             world.append(out.xyz_m3.double().cpu().numpy() + self.scene_center)
-            u.append(out.u_m.float().cpu().numpy())
+            u.append(self.reliability(out.u_m).float().cpu().numpy())
         return _pooled(coords), _pooled(local), _pooled(world), _pooled(u)

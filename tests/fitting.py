@@ -25,7 +25,8 @@ def overfit_tiny(scans_xyzi, poses_44, preprocess: PreprocessConfig, steps: int 
     """Train a tiny net with TRR (warm-up + cosine) on the given scans; returns (model, center,
     losses)."""
     torch.manual_seed(seed)
-    model = LeaderNet(make_config("tiny", coordinate_scale=10.0))
+    model = LeaderNet(make_config("tiny", coordinate_scale=10.0,
+                                  projection=preprocess.projection))
     center = np.mean([T[:3, 3] for T in poses_44], axis=0)
     pre = [preprocess_scan(s, preprocess) for s in scans_xyzi]
     targets = [torch.from_numpy(scan_targets(model, p, T, center)).float()

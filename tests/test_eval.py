@@ -47,6 +47,7 @@ class _KnownOffset:
         scene_k3[2:, 1] += 5.0  # the rest, left out of the residual
         return SimpleNamespace(pose=pose, timings_ms={"total": 1.0}, T_plane=np.eye(4),
                                local_points=local_k3, scene_coords=scene_k3,
+                               reliability=np.array([4.0, 3.0, 2.0, 1.0], dtype=np.float32),
                                selected=np.array([True, True, False, False]))
 
 
@@ -80,3 +81,6 @@ def test_evaluate_writes_errors_summary_and_plots(dataset, tmp_path):
     assert summary["median_selected_residual_m"] == pytest.approx(0.3)
     assert np.isnan(report.frames[2].selected_residual_m)
     assert (tmp_path / "out" / f"trajectory_{seq}.png").stat().st_size > 1000
+    for figure in ("position_error_cdf", "scene_error_by_reliability", "scene_error_histogram"):
+        assert (tmp_path / "out" / f"{figure}.png").stat().st_size > 1000, figure
+    np.testing.assert_allclose(report.frames[0].scene_errors_m, [0.3, 0.3, 5.0, 5.0], atol=1e-6)

@@ -20,8 +20,7 @@ from leader.config import ProjectionConfig, to_dict
 from leader.data.augment import NO_AUGMENT, AugmentConfig, draw_motion, move_sensor
 from leader.data.sequence import Frame
 from leader.data.specs import DatasetSpec
-from leader.geometry.cylindrical import unproject
-from leader.geometry.voxelize import voxel_centres
+from leader.geometry import grids
 from leader.io import atomic_path
 from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
 
@@ -59,7 +58,7 @@ def output_coords(coords_m3: NDArray[np.int64], stride: int) -> NDArray[np.int64
 
 def voxel_points(coords_k3: NDArray[np.int64], stride: int, projection: ProjectionConfig) -> F64:
     """Eq. inv_proj of voxel centres (the local points of the correspondences)."""
-    return unproject(voxel_centres(coords_k3, projection.voxel_size, stride), projection.scale)
+    return grids.voxel_points(coords_k3, stride, projection)
 
 
 def prepare_sample(points_xyzi_n4: NDArray, pose_44: F64, preprocess: PreprocessConfig,

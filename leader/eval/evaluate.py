@@ -18,10 +18,16 @@ from leader.data.sequence import Frame
 from leader.data.specs import DatasetSpec
 from leader.errors import PoseError
 from leader.eval.metrics import PoseMetrics, compute_metrics
-from leader.eval.plots import plot_trajectory
+from leader.eval.plots import (
+    plot_error_by_reliability,
+    plot_error_cdf,
+    plot_error_histogram,
+    plot_trajectory,
+)
 from leader.eval.yaw import scene_residuals
 from leader.geometry.se3 import pose_error
 from leader.io import atomic_write_text
+from leader.pose import top_k_by_reliability
 from leader.relocalizer import Relocalizer
 
 ScanTransform = Callable[[NDArray[np.float64], Frame], NDArray[np.float64]]
@@ -38,6 +44,8 @@ class FrameResult:
     # Median distance of the selected (reliable) scene coordinates from where the ground
     # truth puts their voxels: what the solver had to work with.
     selected_residual_m: float = float("nan")
+    # Every voxel's scene-coordinate error, by descending reliability (for the figures).
+    scene_errors_m: NDArray[np.float32] | None = None
 
 
 @dataclass
@@ -71,9 +79,11 @@ def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
         nan = np.full((4, 4), np.nan)
         return FrameResult(frame.sequence, frame.timestamp, np.inf, np.inf, nan, np.nan)
     t_err, r_err = pose_error(pred.pose, frame.pose_44)
-    residual = float(np.median(scene_residuals(pred, frame.pose_44)[pred.selected]))
+    residual_m = scene_residuals(pred, frame.pose_44)
+    by_reliability = residual_m[top_k_by_reliability(pred.reliability, len(residual_m))]
     return FrameResult(frame.sequence, frame.timestamp, t_err, r_err, pred.pose,
-                       pred.timings_ms["total"], residual)
+                       pred.timings_ms["total"], float(np.median(residual_m[pred.selected])),
+                       by_reliability.astype(np.float32))
 
 
 def evaluate(reloc: Relocalizer, spec: DatasetSpec, frames: Sequence[Frame],
@@ -118,3 +128,18 @@ def write_report(report: EvalReport, frames: dict[tuple[str, int], Frame], out: 
         m = report.per_sequence[seq]
         plot_trajectory(gt[:, :2], pred[:, :2], out / f"trajectory_{seq}.png",
                         f"{seq}: {m.mean_translation_m:.2f} m, {m.mean_rotation_deg:.2f} deg")
+    write_figures(report, out)
+
+
+def write_figures(report: EvalReport, out: Path) -> None:
+    """Position-error CDF, scene-point error by reliability percentile, error histogram."""
+    errors = {seq: [r.translation_error_m for r in report.frames if r.sequence == seq]
+              for seq in report.per_sequence}
+    plot_error_cdf(errors, out / "position_error_cdf.png",
+                   f"CDF of position error over {len(report.frames)} frames")
+    scene = [r.scene_errors_m for r in report.frames if r.scene_errors_m is not None]
+    plot_error_by_reliability(scene, out / "scene_error_by_reliability.png",
+                              "Mean scene-point error by reliability percentile")
+    pooled = np.concatenate(scene) if scene else np.zeros(0)
+    plot_error_histogram(pooled, out / "scene_error_histogram.png",
+                         f"Scene-point errors of {len(pooled)} voxels in {len(scene)} frames")

@@ -33,3 +33,80 @@ def plot_trajectory(gt_xy: ArrayLike, pred_xy: ArrayLike, path: str | Path, titl
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
+
+
+def _figure(title: str, xlabel: str, ylabel: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    return plt, fig, ax
+
+
+def _save(plt, fig, path: str | Path) -> None:
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
+def plot_error_cdf(errors_m: dict[str, ArrayLike], path: str | Path, title: str) -> None:
+    """Cumulative distribution of per-frame position errors, one curve per entry (failed
+    frames, +inf, keep the curve below 1)."""
+    plt, fig, ax = _figure(title, "position error [m]", "fraction of frames")
+    for name, errs in errors_m.items():
+        e = np.sort(np.asarray(errs, dtype=np.float64))
+        if len(e):
+            ax.step(e, np.arange(1, len(e) + 1) / len(e), where="post", label=name)
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1)
+    ax.legend(loc="lower right", fontsize=8)
+    _save(plt, fig, path)
+
+
+def error_by_percentile(errors_by_reliability: list[ArrayLike], bins: int = 20
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(bin centres in percent, mean error per bin averaged over frames).
+
+    Each array holds one frame's scene-point errors sorted by DEScending reliability, so
+    percentile 0 is the most reliable point.
+    """
+    per_frame = []
+    for errs in errors_by_reliability:
+        e = np.asarray(errs, dtype=np.float64)
+        if len(e) >= bins:
+            per_frame.append([part.mean() for part in np.array_split(e, bins)])
+    centres = (np.arange(bins) + 0.5) * 100.0 / bins
+    mean = np.mean(per_frame, axis=0) if per_frame else np.full(bins, np.nan)
+    return centres, mean
+
+
+def plot_error_by_reliability(errors_by_reliability: list[ArrayLike], path: str | Path,
+                              title: str, bins: int = 20) -> None:
+    """Average scene-point error against the reliability percentile (0: most reliable)."""
+    centres, mean = error_by_percentile(errors_by_reliability, bins)
+    plt, fig, ax = _figure(title, "reliability percentile [%] (0 = most reliable)",
+                           "mean scene-point error [m]")
+    ax.plot(centres, mean, "o-", ms=3)
+    if np.all(mean[np.isfinite(mean)] > 0) and np.isfinite(mean).any():
+        ax.set_yscale("log")
+    _save(plt, fig, path)
+
+
+def plot_error_histogram(errors_m: ArrayLike, path: str | Path, title: str, bins: int = 60
+                         ) -> None:
+    """Histogram of scene-point errors (log-spaced bins: errors span centimetres to 100 m)."""
+    e = np.asarray(errors_m, dtype=np.float64)
+    e = e[np.isfinite(e)]
+    plt, fig, ax = _figure(title, "scene-point error [m]", "points")
+    if len(e):
+        lo, hi = max(e.min(), 1e-3), max(e.max(), 2e-3)
+        ax.hist(np.clip(e, lo, hi), bins=np.geomspace(lo, hi, bins))
+        ax.set_xscale("log")
+    _save(plt, fig, path)

@@ -23,6 +23,7 @@ class EvalConfig:
     yaw: str = "none"  # "none", "random" or an angle in degrees (paper supplementary Table 8)
     seed: int = 0
     phase_passes: int = 1  # InferenceConfig.phase_passes
+    select_ratio: float = 0.5  # InferenceConfig.select_ratio (1.0: TRR at test off)
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,8 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: DatasetSpec, root: str | P
                         out_dir: str | Path | None, config: EvalConfig = EvalConfig(),
                         progress: bool = True) -> EvalReport:
     """Load a checkpoint and evaluate it on a split of ``root``."""
-    inference = InferenceConfig(config.solver, phase_passes=config.phase_passes)
+    inference = InferenceConfig(config.solver, select_ratio=config.select_ratio,
+                                phase_passes=config.phase_passes)
     reloc = Relocalizer.from_checkpoint(checkpoint, inference=inference)
     split = "train" if config.split == "train" else "test"
     frames = split_frames(spec, root, split, config.every, config.limit or None)

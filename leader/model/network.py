@@ -27,6 +27,11 @@ class NetworkConfig:
     coordinate_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        if self.projection.grid == "cartesian":  # Table 3 "w/o ST": nothing may wrap
+            if self.encoder.cyclic:
+                raise ConfigError("encoder.cyclic: the cartesian grid needs a non-cyclic "
+                                  "encoder (make_config sets it)")
+            return
         stride = self.encoder.total_stride
         if self.projection.azimuth_bins % stride:
             raise ConfigError(f"projection.azimuth_bins={self.projection.azimuth_bins} must be "
@@ -44,10 +49,17 @@ PRESETS: dict[str, NetworkConfig] = {
 
 
 def make_config(preset: str = "full", **overrides: Any) -> NetworkConfig:
-    """A preset, optionally with top-level fields replaced (e.g. ``coordinate_scale``)."""
+    """A preset, optionally with top-level fields replaced (e.g. ``coordinate_scale``).
+
+    A cartesian ``projection`` gets the preset's encoder made non-cyclic (same widths).
+    """
     if preset not in PRESETS:
         raise ConfigError(f"preset: expected one of {sorted(PRESETS)}, got {preset!r}")
-    return replace(PRESETS[preset], **overrides)
+    base = PRESETS[preset]
+    projection = overrides.get("projection", base.projection)
+    if projection.grid == "cartesian" and "encoder" not in overrides:
+        overrides["encoder"] = replace(base.encoder, cyclic=False)
+    return replace(base, **overrides)
 
 
 @dataclass

@@ -20,7 +20,12 @@ from leader.pose.kabsch import kabsch, kabsch_batch
 from leader.pose.ransac import RansacParams, solve_ransac
 from leader.pose.refine import RefineParams, refine_pose
 from leader.pose.sc2pcr import SC2PCRParams, solve_sc2pcr
-from leader.pose.select import select_reliable, selection_size, top_k_by_reliability
+from leader.pose.select import (
+    reliability_groups,
+    select_reliable,
+    selection_size,
+    top_k_by_reliability,
+)
 
 F64 = NDArray[np.float64]
 
@@ -66,6 +71,7 @@ __all__ = [
     "kabsch",
     "kabsch_batch",
     "refine_pose",
+    "reliability_groups",
     "select_reliable",
     "selection_size",
     "solve_pose",

@@ -52,3 +52,15 @@ def select_reliable(u_n: Any, ratio: float = 0.5, min_points: int = 50) -> I64:
         raise PoseError(f"min_points: expected a non-negative count, got {min_points}")
     u = _as_scores(u_n)
     return top_k_by_reliability(u, selection_size(len(u), ratio, min_points))
+
+
+def reliability_groups(u_n: Any, parts: int = 4) -> list[I64]:
+    """Indices split into ``parts`` groups of (nearly) equal size by descending reliability.
+
+    Group 0 holds the most reliable points (supplementary Table S3: 0-25 % "highest"), the last
+    the least; within a group the order is that of :func:`top_k_by_reliability`.
+    """
+    if parts < 1:
+        raise PoseError(f"parts: expected >= 1, got {parts}")
+    u = _as_scores(u_n)
+    return list(np.array_split(top_k_by_reliability(u, len(u)), parts))
