@@ -135,6 +135,11 @@ def ablate_command(
     quick: Annotated[bool, typer.Option(
         help="2-CPU setting: tiny network, 300 steps on a 16-frame stretch (+3 moved "
              "copies), the test frames along it.")] = False,
+    train_sequence: Annotated[str, typer.Option(
+        help="--quick: the sequence of the training stretch (default: the first).")] = "",
+    first: Annotated[int, typer.Option(
+        help="--quick: first frame of the stretch (default: the one most test frames pass "
+             "along).")] = -1,
     device: str = "cpu",
     seed: Annotated[int, typer.Option(help="Seed of the random perturbations.")] = 0,
 ) -> None:
@@ -145,7 +150,8 @@ def ablate_command(
     from leader.eval.ablate import FULL, QUICK, run_ablation
     from leader.eval.ablate.setting import with_overrides
 
-    setting = replace(with_overrides(QUICK if quick else FULL, device=device), seed=seed)
+    setting = replace(with_overrides(QUICK if quick else FULL, device=device), seed=seed,
+                      train_sequence=train_sequence, first=first)
     result = run_ablation(load_spec(dataset), root, out, setting, study or ())
     for table in result.tables:
         Console().print(table.rich())

@@ -38,3 +38,14 @@ def shared_ground_truth() -> Path:
     path = Path(root)
     assert path.is_dir(), f"LEADER_SHARED_DATA={root} is not a directory"
     return path
+
+
+@pytest.fixture(scope="session")
+def convergence_run(tmp_path_factory):
+    """(root, SeedRun) of tests/test_convergence.py's first seed, trained once per session:
+    its trained network is also the Spatial Transformation + TRR variant of the ablation
+    trend test (tests/test_ablate.py), which checks that it was trained that way."""
+    from tests.test_convergence import SEEDS, run_seed
+
+    root = tmp_path_factory.mktemp("convergence")
+    return root, run_seed(root, SEEDS[0])

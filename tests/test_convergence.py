@@ -142,8 +142,8 @@ def held_out_metrics(reloc: Relocalizer, run: SeedRun) -> PoseMetrics:
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory) -> SeedRun:
-    return run_seed(tmp_path_factory.mktemp("convergence"), SEEDS[0])
+def setup(convergence_run) -> SeedRun:
+    return convergence_run[1]  # run_seed(root, SEEDS[0]), shared with tests/test_ablate.py
 
 
 def test_trained_network_relocalizes_held_out_frames(setup):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from leader.eval.ablate.setting import StudyData, StudySetting
-from leader.eval.ablate.variants import VARIANTS, train_variant
+from leader.eval.ablate.variants import VARIANTS, check_checkpoint, train_variant
 from leader.eval.evaluate import evaluate
 from leader.eval.metrics import PoseMetrics
 from leader.eval.perturb import FramePerturbation, Perturbation, get_perturbation
@@ -54,6 +54,12 @@ class AblationContext:
                                                        VARIANTS[variant], self.out / "runs",
                                                        self.progress)
         return self._checkpoints[variant]
+
+    def use_checkpoint(self, variant: str, path: Path) -> None:
+        """Adopt a checkpoint trained elsewhere as ``variant``, after checking that it was
+        trained the way this setting trains the variant (loss, recipe, preprocessing)."""
+        check_checkpoint(path, self.data, self.setting, VARIANTS[variant])
+        self._checkpoints[variant] = Path(path)
 
     def relocalizer(self, variant: str, select_ratio: float = 0.5) -> Relocalizer:
         inference = InferenceConfig(select_ratio=select_ratio)

@@ -12,6 +12,7 @@ import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from leader.checkpoint import load_checkpoint
 from leader.config import to_dict
 from leader.data.learning import prepare_samples, preprocess_config_for
 from leader.data.specs import DatasetSpec
@@ -93,3 +94,18 @@ def _claim(run: Path, resolved: dict) -> None:
         return
     run.mkdir(parents=True, exist_ok=True)
     atomic_write_text(path, json.dumps(resolved, indent=2))
+
+
+def check_checkpoint(path: Path, data: StudyData, setting: StudySetting, variant: Variant
+                     ) -> None:
+    """ConfigError unless the checkpoint at ``path`` was trained as ``variant`` of ``setting``."""
+    ckpt = load_checkpoint(path)
+    num_samples = len(data.train_frames) * (1 + setting.augment.copies)
+    want = json.loads(json.dumps(run_config(data, setting, variant, num_samples)))
+    held = {"train": ckpt.extra.get("train"), "preprocess": to_dict(ckpt.preprocess),
+            "center": [float(c) for c in ckpt.scene_center]}
+    held = json.loads(json.dumps(held))
+    changed = sorted(k for k, v in held.items() if v != want[k])
+    if changed:
+        raise ConfigError(f"{path}: not trained as variant {variant.name} of this setting "
+                          f"(fields {changed} differ)")
