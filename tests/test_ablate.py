@@ -19,6 +19,7 @@ from leader.data.formats.splits import write_split
 from leader.data.specs import load_spec
 from leader.errors import ConfigError
 from leader.eval.ablate import QUICK, StudySetting, run_ablation
+from leader.eval.ablate.context import AblationContext
 from leader.eval.ablate.setting import select_data
 from leader.geometry.grids import cartesian_offset_m, voxel_points
 from leader.geometry.se3 import make_pose, pose_error, rot_z
@@ -181,6 +182,10 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
     assert (tmp_path / "runs" / "cart-mean" / "model.pt").stat().st_mtime_ns == stamp
     # Read back, not re-evaluated (JSON text: failed one-step models give NaN, NaN != NaN).
     assert json.dumps(again.tables[0].values) == json.dumps(t3.values)
+    ctx = AblationContext(select_data(spec, root, TINY), TINY, tmp_path / "other")
+    ctx.use_checkpoint("st-trr", tmp_path / "runs" / "st-trr" / "model.pt")
+    with pytest.raises(ConfigError, match="not trained as variant st-mean"):
+        ctx.use_checkpoint("st-mean", tmp_path / "runs" / "st-trr" / "model.pt")
     with pytest.raises(ConfigError, match="another run"):
         run_ablation(spec, root, tmp_path, replace(TINY, train_steps=2), ("s3",),
                      progress=False)
@@ -206,7 +211,6 @@ def _shared_checkpoint(root):
 
 @pytest.mark.slow
 def test_the_papers_trends_hold_on_the_quick_setting(convergence_run, tmp_path):
-    from leader.eval.ablate.context import AblationContext
     from leader.eval.ablate.trends import measure_trends
     from tests.test_convergence import FIRST, TRAIN_RUN
 
