@@ -113,14 +113,11 @@ def run_seed(root: Path, seed: int) -> SeedRun:
 
 
 def along_stretch(train_frames: list, frames: list) -> list:
-    """The ``frames`` within MAX_OFFSET_M of a training frame that is not an end of the stretch."""
-    train_n2 = np.array([f.pose_44[:2, 3] for f in train_frames])
-    kept = []
-    for f in frames:
-        d = np.linalg.norm(train_n2 - f.pose_44[:2, 3], axis=1)
-        if 0 < d.argmin() < len(train_frames) - 1 and d.min() < MAX_OFFSET_M:
-            kept.append(f)
-    return kept
+    """The ``frames`` within MAX_OFFSET_M of a training frame that is not an end of the stretch
+    (the selection of ``leader ablate --quick``)."""
+    from leader.eval.ablate.setting import along_stretch as select
+
+    return select(train_frames, frames, MAX_OFFSET_M)
 
 
 def baseline(train_frames, held_out) -> PoseMetrics:
