@@ -198,9 +198,10 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
 # Measured with benchmarks/measure_ablation_trends.py, training seed 20 (the test's), mean
 # position error (m) on the 28 test frames along the stretch (BENCHMARKS.md, "Ablation"):
 # ST + TRR 0.552 normal, 0.554 random yaw; Cartesian + TRR 2.10 normal, 1.82 random yaw (3.3x
-# the ST error: the bound below has a thin margin); quartile scene errors 1.51 < 1.58 < 5.39 <
-# 8.72, quartile poses 0.86 / 0.58 / 1.45 / 1.82 (not monotonic: only top < bottom asserted).
-# ST + mean loss and further seeds: not measured yet (2-core machine under heavy load).
+# the ST error: the 3x bound has a thin margin); ST + mean loss (all points) 0.752; quartile
+# scene errors 1.51 < 1.58 < 5.39 < 8.72, quartile poses 0.86 / 0.58 / 1.45 / 1.82 (not
+# monotonic, so only top < bottom is asserted). Other seeds: not measured yet (2-core machine
+# under heavy load; the script takes --seeds).
 YAW_RATIO = 3.0  # the acceptance: w/o ST, random yaw costs >= 3x the error with ST
 YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured 0.4 %)
 
