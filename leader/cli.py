@@ -254,15 +254,56 @@ def eval_command(
         help="Encode each scan at K sub-grid phase offsets and solve once on the pooled "
              "correspondences (K x the network time).", min=1)] = 1,
     device: DeviceOpt = "cpu",
+    select_ratio: Annotated[float, typer.Option(
+        help="Fraction of the most reliable points the solver gets (eq. selection); 1.0 "
+             "turns TRR at test off.", callback=_fraction)] = 0.5,
 ) -> None:
     """Relocalize every frame of a split and report the pose errors."""
     from leader.data.specs import load_spec
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
 
     config = EvalConfig(split.value, every, limit, solver.value, yaw, seed, phase_passes,
-                        device)
+                        device, select_ratio)
     report = evaluate_checkpoint(checkpoint, load_spec(dataset), root, out, config)
     print_report(report.per_sequence | {"all": report.overall})
+
+
+@app.command("ablate")
+def ablate_command(
+    dataset: DatasetOpt,
+    root: RootOpt,
+    out: Annotated[Path, typer.Option(help="Output folder (runs, evaluations and tables are "
+                                           "reused when present).")],
+    study: Annotated[list[str] | None, typer.Option(
+        help="Study to run (repeatable): table3 | s4 | table5 | s1 | s3; default all.")
+    ] = None,
+    quick: Annotated[bool, typer.Option(
+        help="2-CPU setting: tiny network, 300 steps on a 16-frame stretch (+3 moved "
+             "copies), the test frames along it.")] = False,
+    train_sequence: Annotated[str, typer.Option(
+        help="--quick: the sequence of the training stretch (default: the first).")] = "",
+    first: Annotated[int, typer.Option(
+        help="--quick: first frame of the stretch (default: the one most test frames pass "
+             "along).")] = -1,
+    device: str = "cpu",
+    seed: Annotated[int, typer.Option(help="Seed of the random perturbations.")] = 0,
+) -> None:
+    """The paper's ablation and robustness tables (Table 3, 5, S1, S3, S4) on a dataset."""
+    from dataclasses import replace
+
+    from leader.data.specs import load_spec
+    from leader.eval.ablate import FULL, QUICK, run_ablation
+    from leader.eval.ablate.setting import with_overrides
+
+    setting = replace(with_overrides(QUICK if quick else FULL, device=device), seed=seed,
+                      train_sequence=train_sequence, first=first)
+    result = run_ablation(load_spec(dataset), root, out, setting, study or ())
+    for table in result.tables:
+        Console().print(table.rich())
+        for note in table.notes:
+            Console().print(f"[dim]{note}[/]")
+    console.print(f"tables: {out / 'ablation.md'}, numbers: {out / 'ablation.json'} "
+                  f"({result.seconds['total']:.0f} s)")
 
 
 @app.command()

@@ -55,6 +55,7 @@ BAD_EVAL = [
     (["--device", "tpu"], "device: expected"),
     (["--every", "0"], "--every"),
     (["--phase-passes", "0"], "--phase-passes"),
+    (["--select-ratio", "0"], "expected a number in (0, 1]"),
 ]
 BAD_TRAIN = [
     (["--center", "foo"], "'foo' is not one of 'public', 'mean'"),

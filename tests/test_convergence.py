@@ -113,14 +113,11 @@ def run_seed(root: Path, seed: int) -> SeedRun:
 
 
 def along_stretch(train_frames: list, frames: list) -> list:
-    """The ``frames`` within MAX_OFFSET_M of a training frame that is not an end of the stretch."""
-    train_n2 = np.array([f.pose_44[:2, 3] for f in train_frames])
-    kept = []
-    for f in frames:
-        d = np.linalg.norm(train_n2 - f.pose_44[:2, 3], axis=1)
-        if 0 < d.argmin() < len(train_frames) - 1 and d.min() < MAX_OFFSET_M:
-            kept.append(f)
-    return kept
+    """The ``frames`` within MAX_OFFSET_M of a training frame that is not an end of the stretch
+    (the selection of ``leader ablate --quick``)."""
+    from leader.eval.ablate.setting import along_stretch as select
+
+    return select(train_frames, frames, MAX_OFFSET_M)
 
 
 def baseline(train_frames, held_out) -> PoseMetrics:
@@ -142,8 +139,8 @@ def held_out_metrics(reloc: Relocalizer, run: SeedRun) -> PoseMetrics:
 
 
 @pytest.fixture(scope="module")
-def setup(tmp_path_factory) -> SeedRun:
-    return run_seed(tmp_path_factory.mktemp("convergence"), SEEDS[0])
+def setup(convergence_run) -> SeedRun:
+    return convergence_run[1]  # run_seed(root, SEEDS[0]), shared with tests/test_ablate.py
 
 
 def test_trained_network_relocalizes_held_out_frames(setup):

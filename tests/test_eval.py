@@ -52,6 +52,8 @@ def test_planar_errors_by_hand():
     ("yaw", "nan", "yaw: expected"),
     ("every", 0, "eval every"),
     ("phase_passes", 0, "eval phase_passes"),
+    ("select_ratio", 0.0, "eval select_ratio"),
+    ("select_ratio", 1.5, "eval select_ratio"),
 ])
 def test_eval_config_rejects_what_would_fail_silently(field, value, message):
     with pytest.raises(ConfigError, match=re.escape(message)):
@@ -80,6 +82,7 @@ class _KnownOffset:
         return SimpleNamespace(pose=pose, timings_ms={**timings, "total": sum(timings.values())},
                                T_plane=np.eye(4),
                                local_points=local_k3, scene_coords=scene_k3,
+                               reliability=np.array([4.0, 3.0, 2.0, 1.0], dtype=np.float32),
                                selected=np.array([True, True, False, False]))
 
 
@@ -128,6 +131,9 @@ def test_evaluate_writes_errors_summary_and_plots(dataset, tmp_path):
     assert summary["median_timings_ms"] == {"preprocess": 1.0, "network": 2.0, "select": 0.5,
                                             "solve": 4.0}
     assert summary["overall"]["mean_xy_m"] == pytest.approx(0.1)
+    for figure in ("position_error_cdf", "scene_error_by_reliability", "scene_error_histogram"):
+        assert (tmp_path / "out" / f"{figure}.png").stat().st_size > 1000, figure
+    np.testing.assert_allclose(report.frames[0].scene_errors_m, [0.3, 0.3, 5.0, 5.0], atol=1e-6)
 
 
 def test_cli_eval_on_cpu_writes_the_timing_split(dataset, tmp_path):

@@ -42,6 +42,7 @@ class EvalConfig:
     seed: int = 0
     phase_passes: int = 1  # InferenceConfig.phase_passes
     device: str = "cpu"  # checked by leader.device.resolve_device when evaluating
+    select_ratio: float = 0.5  # InferenceConfig.select_ratio (1.0: TRR at test off)
 
     def __post_init__(self) -> None:
         """Reject what would otherwise fail every frame or evaluate another split silently."""
@@ -49,7 +50,8 @@ class EvalConfig:
                   (self.solver in SOLVERS, "solver", f"one of {sorted(SOLVERS)}", self.solver),
                   (self.every >= 1, "every", ">= 1", self.every),
                   (self.limit >= 0, "limit", ">= 0 (0: all frames)", self.limit),
-                  (self.phase_passes >= 1, "phase_passes", ">= 1", self.phase_passes))
+                  (self.phase_passes >= 1, "phase_passes", ">= 1", self.phase_passes),
+                  (0 < self.select_ratio <= 1, "select_ratio", "in (0, 1]", self.select_ratio))
         for ok, name, expected, got in checks:
             if not ok:
                 raise ConfigError(f"eval {name}: expected {expected}, got {got!r}")
@@ -86,7 +88,8 @@ def evaluate_checkpoint(checkpoint: str | Path, spec: DatasetSpec, root: str | P
                         out_dir: str | Path | None, config: EvalConfig = EvalConfig(),
                         progress: bool = True) -> EvalReport:
     """Load a checkpoint and evaluate it on a split of ``root``."""
-    inference = InferenceConfig(config.solver, phase_passes=config.phase_passes)
+    inference = InferenceConfig(config.solver, select_ratio=config.select_ratio,
+                                phase_passes=config.phase_passes)
     device = resolve_device(config.device)
     reloc = Relocalizer.from_checkpoint(checkpoint, device=device, inference=inference)
     frames = split_frames(spec, root, config.split, config.every, config.limit or None)
