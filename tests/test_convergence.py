@@ -41,19 +41,20 @@ STEPS = 300
 TRAIN_RUN, HELD_OUT_RUN = "2030-01-15", "2030-07-15"
 MAX_OFFSET_M = 2.5  # held out: test frames this close to an interior training frame
 # Without copies the network fits its 16 scans to 0.05 m but misses the held-out frames by
-# 1.15-1.46 m (seeds 20-22); with them, by ~0.5 m (BENCHMARKS.md, "Learning").
-AUGMENT = AugmentConfig(copies=3)
+# 1.15-1.46 m (seeds 20-22); with them, by 0.63-0.69 m (BENCHMARKS.md, "Learning").
+AUGMENT = AugmentConfig(copies=3, full_yaw=False)  # as leader.eval.ablate.QUICK
 SEEDS = (20, 21, 22)  # the test trains with the first; benchmarks/measure_convergence.py runs all
-# Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-16),
-# on the 28 held-out frames, mean position m / mean rotation deg:
+# Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-16,
+# after the firing-time sensor and with copies that keep the recorded heading), on the 28
+# held-out frames, mean position m / mean rotation deg:
 MEASURED = {  # seed: trained, one-epoch control, fed-a-fixed-scan control
-    20: ((0.549, 1.07), (16.78, 138.3), (10.03, 90.0)),
-    21: ((0.579, 1.31), (10.97, 130.1), (10.15, 90.2)),
-    22: ((0.820, 1.45), (7.01, 116.5), (9.90, 90.0)),
+    20: ((0.631, 1.31), (14.01, 100.9), (9.76, 90.1)),
+    21: ((0.682, 1.44), (18.84, 128.5), (9.99, 90.0)),
+    22: ((0.685, 1.56), (7.27, 123.8), (9.68, 90.0)),
 }
 MEASURED_BASELINE = (5.00, 89.9)  # the same for every seed
-# 1.5x the worst seed's position error, 1.7x its rotation error; the controls and the baseline
-# are 5x or more beyond these.
+# 1.8x the worst seed's position error, 1.6x its rotation error; the controls and the baseline
+# are 4x or more beyond these.
 MAX_MEAN_M, MAX_MEAN_DEG = 1.25, 2.5
 BASELINE_FRACTION = 0.3  # and at most this fraction of the baseline's mean position error
 

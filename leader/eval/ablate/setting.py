@@ -51,10 +51,15 @@ class StudySetting:
         return max(1, self.train_steps // per_epoch)
 
 
+# The paper trains without yaw turns; so do the quick setting's moved copies (they keep the
+# recorded heading). With phase alignment a turn changes nothing the Spatial Transformation
+# model sees beyond a whole-bin shift, but a Cartesian model trained on turned copies learns
+# some yaw robustness, which would blur what Table 3 measures.
 QUICK = StudySetting(
     train=TrainConfig(preset="tiny", epochs=50, batch_size=4, lr=3e-3, schedule="cosine",
                       warmup_steps=50, seed=20, coordinate_scale=20.0),
-    train_steps=300, augment=AugmentConfig(copies=3), center_mode="mean", stretch_frames=16)
+    train_steps=300, augment=AugmentConfig(copies=3, full_yaw=False), center_mode="mean",
+    stretch_frames=16)
 FULL = StudySetting()
 
 
