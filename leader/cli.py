@@ -285,7 +285,7 @@ def ablate_command(
     first: Annotated[int, typer.Option(
         help="--quick: first frame of the stretch (default: the one most test frames pass "
              "along).")] = -1,
-    device: str = "cpu",
+    device: DeviceOpt = "cpu",
     seed: Annotated[int, typer.Option(help="Seed of the random perturbations.")] = 0,
 ) -> None:
     """The paper's ablation and robustness tables (Table 3, 5, S1, S3, S4) on a dataset."""

@@ -102,6 +102,15 @@ def test_check_refuses_bad_options(paths):
                    "expected a finite number > 0")
 
 
+def test_ablate_refuses_a_device_that_is_absent(paths):
+    _, root = paths
+    result = CliRunner().invoke(cli.app, ["ablate", "--dataset", "synthetic-nclt", "--root",
+                                          str(root), "--out", str(root / "abl"), "--device",
+                                          ABSENT_CUDA])
+    assert_refused(result, "asked for, but")
+    assert not (root / "abl").exists()
+
+
 def test_synth_refuses_an_unknown_backend_before_any_work(tmp_path):
     result = CliRunner().invoke(cli.app, ["synth", "--preset", "nclt-tiny", "--out",
                                           str(tmp_path / "d"), "--backend", "embree"])
