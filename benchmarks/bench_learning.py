@@ -24,12 +24,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from leader.data.batch import batch_samples
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import split_frames
 from leader.data.specs import load_spec
 from leader.demo import DemoConfig
 from leader.eval.scene import scene_errors
-from leader.train.trainer import _step, train
+from leader.train.step import batch_loss
+from leader.train.trainer import train
+
+
+def _step(model, samples: list, loss: str, spaces: list | None = None) -> torch.Tensor:
+    """The mean per-scan loss of a batch (spaces built here unless given)."""
+    spaces = spaces or [model.scan_space(torch.from_numpy(s.coords_m3)) for s in samples]
+    return batch_loss(model, batch_samples(samples, spaces), loss).per_scan_b.mean()
 
 
 def _data(root: Path, cache: Path, center_mode: str):

@@ -57,10 +57,11 @@ def step_seconds(preset: str, cache, batch: int, repeats: int) -> tuple[float, o
 
     import torch
 
+    from leader.data.batch import batch_samples
     from leader.data.stream import SpaceBuilder
-    from leader.loss import get_loss
     from leader.model import LeaderNet, make_config
-    from leader.train.sources import memory_batch, record_map_keys
+    from leader.train.sources import record_map_keys
+    from leader.train.step import batch_loss
 
     model = LeaderNet(make_config(preset)).train()
     opt = torch.optim.Adam(model.parameters(), 1e-3)
@@ -69,10 +70,7 @@ def step_seconds(preset: str, cache, batch: int, repeats: int) -> tuple[float, o
         samples = [cache.load((r * batch + j) % len(cache)) for j in range(batch)]
         t0 = time.perf_counter()
         spaces = [model.scan_space(torch.from_numpy(s.coords_m3)) for s in samples]
-        b = memory_batch(samples, spaces, [s.name for s in samples])
-        out = model(model.make_batch(spaces, [b.feats_n3]))
-        loss = get_loss("trr").fn(out.xyz_m3, b.targets_k3, out.u_m, out.batch_index,
-                                  batch).mean()
+        loss = batch_loss(model, batch_samples(samples, spaces), "trr").per_scan_b.mean()
         opt.zero_grad()
         loss.backward()
         opt.step()

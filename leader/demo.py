@@ -21,7 +21,7 @@ from leader.data.augment import AugmentConfig
 from leader.data.specs import load_spec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
-from leader.train import TrainConfig
+from leader.train import CPU_RECIPE, TrainConfig
 
 YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
 
@@ -30,12 +30,9 @@ YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
 class DemoConfig:
     dataset_preset: str = "nclt-tiny"
     seed: int = 0
-    # Measured on nclt-tiny (BENCHMARKS.md, "Learning"): a cosine decay to ~0 from lr 3e-3
-    # after a short warm-up; the error still falls at 60 epochs, but 50 leave a margin in the
-    # 15-minute budget (60 took 895 s in all on seed 1).
-    train: TrainConfig = field(default_factory=lambda: TrainConfig(
-        preset="tiny", epochs=50, batch_size=4, lr=3e-3, schedule="cosine", warmup_steps=50,
-        seed=20, coordinate_scale=20.0))
+    # CPU_RECIPE (lr 3e-3, cosine): the error still falls at 60 epochs, but its 50 leave a
+    # margin in the 15-minute budget (60 took 895 s in all on seed 1).
+    train: TrainConfig = CPU_RECIPE
     # Moved copies of the training scans make a fitted network generalise to frames driven
     # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
     # they cost more passes over each recorded scan than they buy (1.33 m against 0.93 m

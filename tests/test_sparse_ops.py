@@ -3,6 +3,8 @@ padding along azimuth, forward and backward (gradcheck in float64)."""
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 import torch
 from hypothesis import given
@@ -17,6 +19,7 @@ from leader.sparse import (
     sparse_conv_transpose,
     sparse_max_pool,
 )
+from leader.sparse.kernel_map import Grouping, KernelMap
 from tests.devices import DEVICES
 from tests.sparse_reference import (
     dense_conv,
@@ -202,6 +205,31 @@ def test_batched_space_equals_space_of_the_batch(stride_in):
         torch.testing.assert_close(g_b, g_w)
 
 
+@pytest.mark.parametrize(("kernel", "stride"), [(3, 1), (2, 2), (2, 1)])
+def test_kernel_map_concat_equals_the_scans_maps_shifted(kernel, stride):
+    """KernelMap.concat: per offset, the pairs of scan 0, then scan 1, ... shifted by the rows
+    before them; the shifted groupings equal groupings built afresh on the batch."""
+    coords, _ = random_grid(5, (4, 8, 6, 5), 0.35, 3)
+    spaces, _ = _split_scans(coords, torch.zeros(len(coords), 1), 8)
+    maps = [sp.conv_map(1, stride, kernel, 1, True) for sp in spaces]
+    for m in maps:  # the groupings the batch shifts instead of rebuilding
+        m.by_output, m.by_input  # noqa: B018
+    batch = KernelMap.concat(maps)
+    in_off = [0, *itertools.accumulate(m.n_in for m in maps)]
+    out_off = [0, *itertools.accumulate(m.n_out for m in maps)]
+    assert (batch.n_in, batch.n_out, batch.identity) == (in_off[-1], out_off[-1], maps[0].identity)
+    for k in range(batch.volume):
+        want_i = torch.cat([m.pairs(k)[0] + in_off[b] for b, m in enumerate(maps)])
+        want_o = torch.cat([m.pairs(k)[1] + out_off[b] for b, m in enumerate(maps)])
+        got_i, got_o = batch.pairs(k)
+        assert torch.equal(got_i, want_i) and torch.equal(got_o, want_o), k
+    for name, rows, index in (("by_output", batch.n_out, batch.out_index),
+                              ("by_input", batch.n_in, batch.in_index)):
+        fresh = Grouping.of(index, batch.offset_index, batch.volume, rows)
+        shifted = getattr(batch, name)
+        assert torch.equal(shifted.crow, fresh.crow) and torch.equal(shifted.col, fresh.col)
+
+
 def test_batched_space_rejects_multi_scan_members():
     coords, _ = random_grid(3, (2, 8, 4, 3), 0.4, 1)
     with pytest.raises(SparseError, match="one scan"):
@@ -221,3 +249,19 @@ def test_bad_input_raises():
         sparse_conv(x, torch.randn(27, 4, 2, dtype=torch.float64), 3)
     with pytest.raises(SparseError, match="divide"):
         sparse_conv(x, torch.randn(8, 3, 2, dtype=torch.float64), 2, stride=16)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_max_pool_refuses_an_output_without_inputs(device):
+    """A map in which output 1 has no input in its window (which well-formed maps never
+    give) is refused instead of pooling -inf."""
+    from leader.sparse.ops import _KernelMapMaxPool
+
+    kmap = KernelMap(torch.tensor([0, 1], device=device), torch.tensor([0, 0], device=device),
+                     [0, 1, 2], [False, False], 2, 2)
+    feats = torch.randn(2, 3, dtype=torch.float64, device=device)
+    with pytest.raises(SparseError, match="no input"):
+        _KernelMapMaxPool.apply(feats, kmap)
+    full = KernelMap(torch.tensor([0, 1], device=device), torch.tensor([0, 1], device=device),
+                     [0, 1, 2], [False, False], 2, 2)
+    torch.testing.assert_close(_KernelMapMaxPool.apply(feats, full), feats)

@@ -40,9 +40,17 @@ def collate_scans(items: Sequence[tuple[TrainingSample, CoordinateSpace | None]]
     """Batch ``(sample, space or None)`` pairs; spaces are kept only when every item has one."""
     samples = [s for s, _ in items]
     spaces = [sp for _, sp in items]
+    return batch_samples(samples, spaces if all(sp is not None for sp in spaces) else None)
+
+
+def batch_samples(samples: Sequence[TrainingSample],
+                  spaces: list[CoordinateSpace] | None = None,
+                  names: list[str] | None = None) -> ScanBatch:
+    """Samples laid end to end (features and targets concatenated once); names default to
+    the samples' own."""
     return ScanBatch(
-        [s.name for s in samples],
+        names if names is not None else [s.name for s in samples],
         [torch.from_numpy(s.coords_m3) for s in samples],
         torch.from_numpy(np.concatenate([s.features_m3 for s in samples])),
         torch.from_numpy(np.concatenate([s.targets_k3 for s in samples])),
-        spaces if all(sp is not None for sp in spaces) else None)
+        spaces)

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from leader.config import ProjectionConfig, to_dict
+from leader.config import to_dict
 from leader.data.augment import NO_AUGMENT, AugmentConfig, draw_motion, move_sensor
 from leader.data.sequence import Frame
 from leader.data.specs import DatasetSpec
@@ -57,17 +57,12 @@ def output_coords(coords_m3: NDArray[np.int64], stride: int) -> NDArray[np.int64
     return np.unique(np.floor_divide(coords_m3, stride) * stride, axis=0)
 
 
-def voxel_points(coords_k3: NDArray[np.int64], stride: int, projection: ProjectionConfig) -> F64:
-    """Eq. inv_proj of voxel centres (the local points of the correspondences)."""
-    return grids.voxel_points(coords_k3, stride, projection)
-
-
 def prepare_sample(points_xyzi_n4: NDArray, pose_44: F64, preprocess: PreprocessConfig,
                    center_3: F64, stride: int) -> TrainingSample:
     """Preprocess one scan and compute the targets of its stride-``stride`` voxels."""
     scan = preprocess_scan(points_xyzi_n4, preprocess)
     out_k3 = output_coords(scan.coords_m3, stride)
-    local_k3 = voxel_points(out_k3, stride, preprocess.projection)
+    local_k3 = grids.voxel_points(out_k3, stride, preprocess.projection)
     targets = scene_coordinate_targets(local_k3, pose_44, scan.T_plane_44, center_3)
     return TrainingSample(scan.coords_m3, scan.features_m3, out_k3, targets.astype(np.float32))
 
@@ -100,25 +95,19 @@ def prepare_samples(frames: Sequence[Frame], spec: DatasetSpec, preprocess: Prep
                     ) -> list[TrainingSample]:
     """Training samples of ``frames`` and of ``augment.copies`` moved copies of each.
 
-    With a cache folder, finished scans are reused (resume).
+    With a cache folder, finished scans are reused (resume; :func:`leader.data.cache.build_cache`).
     """
-    cache = None if cache_root is None else cache_dir(Path(cache_root), preprocess, center_3,
-                                                      stride)
+    if cache_root is not None:
+        from leader.data.cache import build_cache  # it builds on this module
+
+        cache = build_cache(frames, spec, preprocess, center_3, stride, Path(cache_root),
+                            augment, progress=progress)
+        return [cache.load(i) for i in range(len(cache))]
     samples = []
     for f in tqdm(frames, desc="preprocess", unit="scan", disable=not progress):
-        scan = None
-        for copy in range(1 + augment.copies):
-            name = sample_name(f, augment, copy)
-            path = None if cache is None else cache / f"{name}.npz"
-            if path is not None and path.is_file():
-                samples.append(load_sample(path))
-                continue
-            if scan is None:
-                scan = spec.read_scan(f.path)
-            sample = prepare_copy(scan, f, copy, augment, preprocess, center_3, stride)
-            if path is not None:
-                save_sample(path, sample)
-            samples.append(sample)
+        scan = spec.read_scan(f.path)
+        samples += [prepare_copy(scan, f, copy, augment, preprocess, center_3, stride)
+                    for copy in range(1 + augment.copies)]
     return samples
 
 

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from leader.data.sequence import Frame
 from leader.errors import ConfigError, GeometryError
-from leader.geometry.se3 import invert, make_pose, rot_z
+from leader.geometry.se3 import invert, make_pose, rot_x, rot_y, rot_z
 
 F64 = NDArray[np.float64]
 Perturbed = tuple[F64, F64]
@@ -51,10 +51,7 @@ def random_yaw(points_xyzi_n4: ArrayLike, rng: np.random.Generator) -> Perturbed
 
 def tilt_33(pitch_rad: float, roll_rad: float) -> F64:
     """R_y(pitch) @ R_x(roll): a tilt of the sensor's z axis (vehicle vibration)."""
-    cp, sp, cr, sr = np.cos(pitch_rad), np.sin(pitch_rad), np.cos(roll_rad), np.sin(roll_rad)
-    R_y = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    R_x = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
-    return R_y @ R_x
+    return rot_y(float(pitch_rad)) @ rot_x(float(roll_rad))
 
 
 def tilt(points_xyzi_n4: ArrayLike, pitch_rad: float, roll_rad: float) -> Perturbed:

@@ -13,7 +13,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from leader.geometry.se3 import invert, make_pose, pose_error, rot_z, transform
+from leader.eval.perturb import turn_yaw
+from leader.geometry.se3 import invert, pose_error, transform
 from leader.relocalizer import Prediction, Relocalizer
 
 
@@ -31,13 +32,6 @@ class YawRow:
         return asdict(self)
 
 
-def turn(points_xyzi: ArrayLike, angle_rad: float) -> np.ndarray:
-    """The scan turned about the sensor's z axis."""
-    out = np.array(points_xyzi, dtype=np.float64)
-    out[:, :3] = out[:, :3] @ np.ascontiguousarray(rot_z(angle_rad).T)
-    return out
-
-
 def scene_residuals(pred: Prediction, T_ref_44: np.ndarray) -> np.ndarray:
     """Distances of the predicted scene coordinates from the reference pose's mapping."""
     T_rect = T_ref_44 @ invert(pred.T_plane)  # rectified local frame -> world
@@ -52,8 +46,9 @@ def yaw_study(reloc: Relocalizer, points_xyzi: ArrayLike, angles_deg: ArrayLike,
     base_res = float(np.median(scene_residuals(base, T_ref)))
     rows = []
     for angle in np.asarray(angles_deg, dtype=np.float64):
-        back = make_pose(rot_z(-np.deg2rad(angle)), np.zeros(3))
-        moved = reloc.predict(turn(points_xyzi, np.deg2rad(angle)))
+        turned, A_44 = turn_yaw(points_xyzi, np.deg2rad(angle))
+        back = invert(A_44)
+        moved = reloc.predict(turned)
         dt, dr = pose_error(moved.pose, base.pose @ back)
         res = scene_residuals(moved, T_ref @ back)
         rows.append(YawRow(float(angle), dt, dr, float(np.median(res)),

@@ -104,19 +104,24 @@ class _KernelMapConv(torch.autograd.Function):
         return grad_x, grad_w, None
 
 
+_EMPTY_WINDOW = "max_pool: an output voxel has no input in its kernel window"
+
+
 class _KernelMapMaxPool(torch.autograd.Function):
     """out[o, c] = max over (i, o) in the map of feats[i, c]; the gradient goes to the argmax."""
 
     @staticmethod
     def forward(ctx, feats_nc: torch.Tensor, kmap: KernelMap) -> torch.Tensor:
         table_mk = kmap.table
-        if bool((table_mk == kmap.n_in).all(dim=1).any()):
-            raise SparseError("max_pool: an output voxel has no input in its kernel window")
         if feats_nc.device.type == "cpu":  # compiled loop: no (outputs, offsets, C) block
             # The loop is float32/64; a max is exact in float32, so bf16 goes through it.
             out_mc, src_mc = cpu_kernels.max_pool_forward(_compiled(feats_nc), table_mk)
             out_mc = out_mc.to(feats_nc.dtype)
+            if bool((src_mc[:, 0] < 0).any()):  # the loop's mark of an empty window
+                raise SparseError(_EMPTY_WINDOW)
         else:
+            if bool((table_mk == kmap.n_in).all(dim=1).any()):
+                raise SparseError(_EMPTY_WINDOW)
             padded = torch.cat([feats_nc, feats_nc.new_full((1, feats_nc.shape[1]),
                                                             float("-inf"))])
             out_mc, arg_mc = padded[table_mk].max(dim=1)  # first maximum: the lowest offset

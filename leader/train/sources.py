@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from leader.data.batch import ScanBatch
+from leader.data.batch import ScanBatch, batch_samples
 from leader.data.learning import TrainingSample
 from leader.data.stream import CachedSamples, LoaderConfig, SpaceBuilder, make_loader
 from leader.model import LeaderNet
@@ -44,14 +44,6 @@ class ScanSpaces:
         return space
 
 
-def memory_batch(samples: Sequence[TrainingSample], spaces: list[CoordinateSpace] | None,
-                 names: list[str]) -> ScanBatch:
-    """A batch of in-memory samples (the features and targets concatenated once)."""
-    return ScanBatch(names, [torch.from_numpy(s.coords_m3) for s in samples],
-                     torch.from_numpy(np.concatenate([s.features_m3 for s in samples])),
-                     torch.from_numpy(np.concatenate([s.targets_k3 for s in samples])), spaces)
-
-
 class MemorySource:
     """Samples held in a list; spaces (and their maps) kept across epochs when ``keep``."""
 
@@ -69,7 +61,7 @@ class MemorySource:
     def batches(self, epoch: int, start: int) -> Iterator[ScanBatch]:
         for batch in self.global_batches(epoch)[start:]:
             idx = rank_share(batch, self.rank, self.world)
-            yield memory_batch([self.samples[i] for i in idx], [self.spaces[i] for i in idx],
+            yield batch_samples([self.samples[i] for i in idx], [self.spaces[i] for i in idx],
                                [self.name(i) for i in idx])
 
 

@@ -37,16 +37,15 @@ from leader.loss import get_loss
 from leader.model import LeaderNet, make_config
 from leader.preprocess import PreprocessConfig
 from leader.runtime import tune_cpu_allocator
-from leader.sparse import CoordinateSpace
 from leader.train.distributed import DistContext
 from leader.train.global_norm import use_global_batchnorm
 from leader.train.guard import check_gradients, check_loss
 from leader.train.metrics import MetricsLog
-from leader.train.precision import autocast, check_precision, full, weight_dtype
+from leader.train.precision import check_precision, weight_dtype
 from leader.train.resume import check_resume
-from leader.train.sampler import epoch_batches
 from leader.train.schedule import SCHEDULES, Schedule, make_schedule
 from leader.train.sources import BatchSource, MemorySource, ScanSpaces, StreamSource
+from leader.train.step import batch_loss
 from leader.train.validate import validate
 
 STATE_FILE = "train_state.pt"
@@ -99,6 +98,13 @@ class TrainConfig:
         return free | {"epochs", "max_steps"} if self.schedule == "step" else free
 
 
+# The recipe for the tiny network on 2 CPU cores (the demo and ``leader ablate --quick``),
+# measured on nclt-tiny (BENCHMARKS.md, "Learning"): a cosine decay to 0 from lr 3e-3 after a
+# short warm-up, batch 4 (BatchNorm needs >= 4 scans), targets scaled by 1/20.
+CPU_RECIPE = TrainConfig(preset="tiny", epochs=50, batch_size=4, lr=3e-3, schedule="cosine",
+                         warmup_steps=50, seed=20, coordinate_scale=20.0)
+
+
 @dataclass
 class TrainResult:
     model: LeaderNet
@@ -107,27 +113,7 @@ class TrainResult:
     steps: int = 0
 
 
-def _batches(n: int, batch_size: int, seed: int, epoch: int) -> list[np.ndarray]:
-    """Shuffled batches of an epoch; the order depends only on (seed, epoch), so resume works."""
-    return epoch_batches(n, batch_size, seed, epoch)
-
-
-__all__ = ["ScanSpaces", "TrainConfig", "TrainResult", "train"]
-
-
-def _step(model: LeaderNet, samples: list[TrainingSample], loss_name: str,
-          spaces: list[CoordinateSpace] | None = None) -> torch.Tensor:
-    """One forward pass and the mean per-scan loss of a batch."""
-    feats = [torch.from_numpy(s.features_m3) for s in samples]
-    x = (model.make_batch(spaces, feats) if spaces is not None else
-         model.make_input([torch.from_numpy(s.coords_m3) for s in samples], feats))
-    out = model(x)
-    gt_k3 = torch.from_numpy(np.concatenate([s.targets_k3 for s in samples])).to(out.xyz_m3)
-    if out.xyz_m3.shape[0] != gt_k3.shape[0]:
-        raise RuntimeError("encoder output voxels do not match the prepared targets")
-    per_scan = get_loss(loss_name).fn(out.xyz_m3, gt_k3, out.u_m, out.batch_index,
-                                      len(samples))
-    return per_scan.mean()
+__all__ = ["CPU_RECIPE", "ScanSpaces", "TrainConfig", "TrainResult", "train"]
 
 
 @dataclass
@@ -299,14 +285,8 @@ def _batch_loss(run: _Run, batch: ScanBatch, global_size: int) -> torch.Tensor:
     With N processes each returns sum(own scans) * N / global size: DDP averages the
     gradients over the processes, which then equal those of the mean over the global batch.
     """
-    model = run.model
-    with autocast(model.device, run.config.precision):
-        out = run.net(model.make_batch(batch.spaces, [batch.feats_n3]))
-        gt_k3 = batch.targets_k3.to(out.xyz_m3)
-        if out.xyz_m3.shape[0] != gt_k3.shape[0]:
-            raise RuntimeError("encoder output voxels do not match the prepared targets")
-        per_scan = get_loss(run.config.loss).fn(full(out.xyz_m3), full(gt_k3), full(out.u_m),
-                                                out.batch_index, len(batch))
+    per_scan = batch_loss(run.model, batch, run.config.loss, run.config.precision,
+                          run.net).per_scan_b
     if run.ctx.world == 1:
         return per_scan.mean()
     return per_scan.sum() * (run.ctx.world / global_size)

@@ -10,13 +10,13 @@ from collections.abc import Sequence
 
 import torch
 
+from leader.data.batch import batch_samples
 from leader.data.learning import TrainingSample
 from leader.data.stream import CachedSamples, load_all
-from leader.loss import get_loss, raw_errors
+from leader.loss import raw_errors
 from leader.model import LeaderNet
 from leader.train.distributed import DistContext
-from leader.train.precision import autocast
-from leader.train.sources import memory_batch
+from leader.train.step import batch_loss
 
 
 @torch.no_grad()
@@ -31,12 +31,8 @@ def validate(model: LeaderNet, samples: CachedSamples | Sequence[TrainingSample]
     for lo in range(0, len(mine), batch_size):
         batch = load_all(samples, mine[lo:lo + batch_size])
         spaces = [model.scan_space(torch.from_numpy(s.coords_m3)) for s in batch]
-        b = memory_batch(batch, spaces, [s.name for s in batch])
-        with autocast(model.device, precision):
-            out = model(model.make_batch(spaces, [b.feats_n3]))
-            gt_k3 = b.targets_k3.to(out.xyz_m3)
-            per_scan = get_loss(loss_name).fn(out.xyz_m3, gt_k3, out.u_m, out.batch_index,
-                                              len(batch))
+        scored = batch_loss(model, batch_samples(batch, spaces), loss_name, precision)
+        out, gt_k3, per_scan = scored.out, scored.targets_k3, scored.per_scan_b
         err_k = raw_errors(out.xyz_m3.float(), gt_k3.float())
         for k, v in enumerate((per_scan.sum(), len(batch), err_k.sum(), err_k.numel(),
                                (err_k < 1.0).sum())):

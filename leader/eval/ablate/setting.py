@@ -19,7 +19,7 @@ from leader.data.learning import preprocess_config_for, scene_center
 from leader.data.sequence import Frame, sequence_frames, split_frames, split_sequences
 from leader.data.specs import DatasetSpec
 from leader.errors import ConfigError
-from leader.train import TrainConfig
+from leader.train import CPU_RECIPE, TrainConfig
 
 F64 = np.ndarray
 
@@ -56,8 +56,7 @@ class StudySetting:
 # model sees beyond a whole-bin shift, but a Cartesian model trained on turned copies learns
 # some yaw robustness, which would blur what Table 3 measures.
 QUICK = StudySetting(
-    train=TrainConfig(preset="tiny", epochs=50, batch_size=4, lr=3e-3, schedule="cosine",
-                      warmup_steps=50, seed=20, coordinate_scale=20.0),
+    train=CPU_RECIPE,
     train_steps=300, augment=AugmentConfig(copies=3, full_yaw=False), center_mode="mean",
     stretch_frames=16)
 FULL = StudySetting()
