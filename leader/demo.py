@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,15 +24,18 @@ from leader.io import atomic_write_text
 from leader.train import CPU_RECIPE, TrainConfig
 
 YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
+DEMO_RECIPE = replace(CPU_RECIPE, lr=1e-2)  # see DemoConfig.train
 
 
 @dataclass(frozen=True)
 class DemoConfig:
     dataset_preset: str = "nclt-tiny"
     seed: int = 0
-    # CPU_RECIPE (lr 3e-3, cosine): the error still falls at 60 epochs, but its 50 leave a
-    # margin in the 15-minute budget (60 took 895 s in all on seed 1).
-    train: TrainConfig = CPU_RECIPE
+    # CPU_RECIPE with a higher peak lr: over the demo's 1,850 steps on the whole route, lr
+    # 1e-2 beat 6e-3 and 3e-3 (seed-0 world, median 0.98 / 1.18 / 1.68 m; BENCHMARKS.md); the
+    # 288-step runs on a 16-frame stretch keep 3e-3. The error still falls at 60 epochs, but 50
+    # leave a margin in the 15-minute budget.
+    train: TrainConfig = DEMO_RECIPE
     # Moved copies of the training scans make a fitted network generalise to frames driven
     # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
     # they cost more passes over each recorded scan than they buy (1.33 m against 0.93 m

@@ -27,12 +27,11 @@ from leader.data.augment import AugmentConfig
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import sequence_frames
 from leader.data.specs import load_spec
-from leader.demo import DemoConfig
 from leader.eval.evaluate import evaluate
 from leader.eval.metrics import PoseMetrics, compute_metrics
 from leader.geometry.se3 import pose_error
 from leader.relocalizer import Relocalizer
-from leader.train import train
+from leader.train import CPU_RECIPE, train
 
 pytestmark = pytest.mark.slow
 
@@ -101,7 +100,7 @@ def run_seed(root: Path, seed: int) -> SeedRun:
     center = scene_center(poses, pre.projection.max_range, "mean")
     samples = prepare_samples(train_frames, spec, pre, center, 16, progress=False,
                               augment=AUGMENT)
-    cfg = DemoConfig().train
+    cfg = CPU_RECIPE  # the short-run recipe (the demo raises its lr for its longer run)
 
     def trained(epochs: int) -> Relocalizer:
         run = replace(cfg, epochs=epochs, max_steps=0, seed=seed)

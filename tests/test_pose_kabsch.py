@@ -64,12 +64,16 @@ def test_weights_are_honoured() -> None:
 
 
 def test_batch_matches_single() -> None:
+    """Also for weights that sum to less than one (entries 3 and 4): only their ratios count."""
     rng = np.random.default_rng(4)
     src, dst = rng.normal(size=(5, 10, 3)), rng.normal(size=(5, 10, 3))
     w = rng.random((5, 10))
+    w[3:] *= 1e-3
     T_b = kabsch_batch(src, dst, w)
     for b in range(5):
         np.testing.assert_allclose(T_b[b], kabsch(src[b], dst[b], w[b]), atol=1e-12)
+        np.testing.assert_allclose(kabsch(src[b], dst[b], w[b] * 1e3), T_b[b], atol=1e-12)
+    assert not np.allclose(T_b[3], kabsch_batch(src[3:4], dst[3:4])[0], atol=1e-3)
 
 
 def test_kabsch_errors() -> None:

@@ -102,6 +102,23 @@ def test_conv_transpose_matches_dense(kernel, stride, dilation, cyclic, device):
     torch.testing.assert_close(y.feats.cpu(), gather_dense(ref, y.coords.cpu(), 1))
 
 
+def test_defaults_are_submanifold_undilated_and_cyclic():
+    """Called without stride, dilation or cyclic, each op is the dense reference with stride 1,
+    dilation 1 and circular azimuth padding (what the encoder relies on)."""
+    coords, feats = random_grid(2, SHAPE, 0.35, 3)
+    x = sparse_at(coords, feats, SHAPE[1], 1)
+    w = torch.randn(27, 3, 2, dtype=torch.float64)
+    y = sparse_conv(x, w, 3)
+    ref = dense_conv(densify(x, SHAPE), w, 3, 1, 1, True)
+    torch.testing.assert_close(y.feats, gather_dense(ref, y.coords, 1))
+    pooled = sparse_max_pool(x, 3)
+    ref = dense_max_pool(densify(x, SHAPE, float("-inf")), 3, 1, 1, True)
+    torch.testing.assert_close(pooled.feats, gather_dense(ref, pooled.coords, 1))
+    up = sparse_conv_transpose(x, w, 3)
+    ref = dense_conv_transpose(densify(x, SHAPE), w, 3, 1, 1, True, SHAPE)
+    torch.testing.assert_close(up.feats, gather_dense(ref, up.coords, 1))
+
+
 def _gradcheck_input(seed, channels=2):
     coords, feats = random_grid(seed, (2, 6, 4, 3), 0.4, channels)
     return coords, feats.requires_grad_(True)
@@ -117,6 +134,38 @@ def test_conv_gradcheck(kernel, stride, dilation):
         return sparse_conv(SparseTensor(feats_, space), w_, kernel, stride, dilation).feats
 
     assert torch.autograd.gradcheck(f, (feats, w))
+
+
+@pytest.mark.parametrize("wrt", ["feats", "weight"])
+def test_conv_gradient_of_one_operand_alone(wrt):
+    """With only one operand requiring a gradient (frozen weights, or fixed inputs), the
+    backward returns exactly that gradient, equal to the one computed with both."""
+    coords, feats = _gradcheck_input(4)
+    w = torch.randn(27, 2, 3, dtype=torch.float64)
+    space = CoordinateSpace(coords, 6)
+    both = [feats, w.clone().requires_grad_(True)]
+    out = sparse_conv(SparseTensor(both[0], space), both[1], 3).feats
+    expected = torch.autograd.grad(out.square().sum(), both)
+    x = feats.detach().requires_grad_(wrt == "feats")
+    w1 = w.clone().requires_grad_(wrt == "weight")
+    target = x if wrt == "feats" else w1
+    out = sparse_conv(SparseTensor(x, space), w1, 3).feats
+    (got,) = torch.autograd.grad(out.square().sum(), [target])
+    torch.testing.assert_close(got, expected[0 if wrt == "feats" else 1], rtol=0, atol=0)
+
+
+def test_conv_under_cpu_bf16_autocast():
+    """Under CPU bf16 autocast the convolution runs in bf16 (its sums in float32, which MKL's
+    sparse product needs) and matches the float32 result to bf16 precision."""
+    coords, feats = random_grid(8, SHAPE, 0.35, 8)
+    w = torch.randn(27, 8, 16)
+    x = sparse_at(coords, feats.float(), 8, 1)
+    ref = sparse_conv(x, w, 3).feats
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = sparse_conv(x, w, 3).feats
+    assert y.dtype == torch.bfloat16
+    err = (y.float() - ref).abs().max() / ref.abs().max()
+    assert err < 2e-2, err  # bf16 keeps 8 bits: operands rounded to ~4e-3 relative
 
 
 @pytest.mark.parametrize(("kernel", "stride"), [(2, 2), (2, 1)])
@@ -255,13 +304,36 @@ def test_bad_input_raises():
 def test_max_pool_refuses_an_output_without_inputs(device):
     """A map in which output 1 has no input in its window (which well-formed maps never
     give) is refused instead of pooling -inf."""
-    from leader.sparse.ops import _KernelMapMaxPool
+    from leader.sparse.ops import _KernelMapMaxPool, max_pool_gathered
 
     kmap = KernelMap(torch.tensor([0, 1], device=device), torch.tensor([0, 0], device=device),
                      [0, 1, 2], [False, False], 2, 2)
     feats = torch.randn(2, 3, dtype=torch.float64, device=device)
     with pytest.raises(SparseError, match="no input"):
         _KernelMapMaxPool.apply(feats, kmap)
+    with pytest.raises(SparseError, match="no input"):  # the path CUDA takes, run on the CPU
+        max_pool_gathered(feats.cpu(), kmap.table.cpu())
     full = KernelMap(torch.tensor([0, 1], device=device), torch.tensor([0, 1], device=device),
                      [0, 1, 2], [False, False], 2, 2)
     torch.testing.assert_close(_KernelMapMaxPool.apply(feats, full), feats)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_max_pool_gathered_path_equals_the_compiled_loop(seed):
+    """The device-agnostic max-pool (what CUDA runs) equals the CPU loop, run here on the CPU:
+    values, the input row of each maximum (ties: lowest offset) and the gradient."""
+    from leader.sparse import cpu_kernels
+    from leader.sparse.ops import max_pool_gathered, max_pool_scatter_grad
+
+    gen = torch.Generator().manual_seed(seed)
+    n_in, n_out, volume, channels = 40, 15, 8, 5
+    table = torch.randint(0, n_in + 1, (n_out, volume), generator=gen)  # n_in: no input
+    table[:, 3] = torch.randint(0, n_in, (n_out,), generator=gen)  # every window has one
+    feats = torch.randint(-3, 4, (n_in, channels), generator=gen).double()  # many ties
+    out_t, src_t = max_pool_gathered(feats, table)
+    out_c, src_c = cpu_kernels.max_pool_forward(feats, table)
+    assert torch.equal(out_t, out_c) and torch.equal(src_t, src_c)
+    assert torch.equal(feats.gather(0, src_t), out_t)
+    grad = torch.randn(n_out, channels, dtype=torch.float64, generator=gen)
+    torch.testing.assert_close(max_pool_scatter_grad(grad, src_t, n_in),
+                               cpu_kernels.max_pool_backward(grad, src_c, n_in))

@@ -18,8 +18,7 @@ def _rotations_from_cross_cov(H_b33: F64) -> F64:
     U, _, Vt = np.linalg.svd(H_b33)
     V = np.swapaxes(Vt, -1, -2)
     Ut = np.swapaxes(U, -1, -2)
-    d = np.sign(np.linalg.det(V @ Ut))
-    d[d == 0] = 1.0
+    d = np.sign(np.linalg.det(V @ Ut))  # +-1: V and U are orthogonal
     V[..., :, 2] *= d[..., None]
     return V @ Ut
 

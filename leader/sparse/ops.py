@@ -120,12 +120,7 @@ class _KernelMapMaxPool(torch.autograd.Function):
             if bool((src_mc[:, 0] < 0).any()):  # the loop's mark of an empty window
                 raise SparseError(_EMPTY_WINDOW)
         else:
-            if bool((table_mk == kmap.n_in).all(dim=1).any()):
-                raise SparseError(_EMPTY_WINDOW)
-            padded = torch.cat([feats_nc, feats_nc.new_full((1, feats_nc.shape[1]),
-                                                            float("-inf"))])
-            out_mc, arg_mc = padded[table_mk].max(dim=1)  # first maximum: the lowest offset
-            src_mc = table_mk.gather(1, arg_mc)
+            out_mc, src_mc = max_pool_gathered(feats_nc, table_mk)
         ctx.save_for_backward(src_mc)
         ctx.n_in = feats_nc.shape[0]
         return out_mc
@@ -136,11 +131,31 @@ class _KernelMapMaxPool(torch.autograd.Function):
         if grad_mc.device.type == "cpu":
             grad_nc = cpu_kernels.max_pool_backward(_compiled(grad_mc), src_mc, ctx.n_in)
             return grad_nc.to(grad_mc.dtype), None
-        channels = grad_mc.shape[1]
-        flat = src_mc * channels + torch.arange(channels, device=grad_mc.device)[None, :]
-        grad_nc = grad_mc.new_zeros(ctx.n_in * channels)
-        grad_nc.index_add_(0, flat.reshape(-1), grad_mc.reshape(-1))
-        return grad_nc.view(ctx.n_in, channels), None
+        return max_pool_scatter_grad(grad_mc, src_mc, ctx.n_in), None
+
+
+def max_pool_gathered(feats_nc: torch.Tensor, table_mk: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Max-pool forward off the CPU: (values, input row of each maximum), both (n_out, C).
+
+    Gathers an (outputs, offsets, C) block; table entries equal to ``n_in`` (no input) read a
+    row of -inf. The first maximum wins ties: the lowest offset, as the CPU loop.
+    """
+    if bool((table_mk == feats_nc.shape[0]).all(dim=1).any()):
+        raise SparseError(_EMPTY_WINDOW)
+    padded = torch.cat([feats_nc, feats_nc.new_full((1, feats_nc.shape[1]), float("-inf"))])
+    out_mc, arg_mc = padded[table_mk].max(dim=1)
+    return out_mc, table_mk.gather(1, arg_mc)
+
+
+def max_pool_scatter_grad(grad_mc: torch.Tensor, src_mc: torch.Tensor, n_in: int
+                          ) -> torch.Tensor:
+    """Max-pool backward off the CPU: each output gradient added to its maximum's input row."""
+    channels = grad_mc.shape[1]
+    flat = src_mc * channels + torch.arange(channels, device=grad_mc.device)[None, :]
+    grad_nc = grad_mc.new_zeros(n_in * channels)
+    grad_nc.index_add_(0, flat.reshape(-1), grad_mc.reshape(-1))
+    return grad_nc.view(n_in, channels)
 
 
 def _check_weight(x: SparseTensor, weight_kcd: torch.Tensor, volume: int) -> None:
