@@ -24,17 +24,17 @@ from leader.io import atomic_write_text
 from leader.train import CPU_RECIPE, TrainConfig
 
 YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
-DEMO_RECIPE = replace(CPU_RECIPE, lr=1e-2)  # see DemoConfig.train
+DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3)  # see DemoConfig.train
 
 
 @dataclass(frozen=True)
 class DemoConfig:
     dataset_preset: str = "nclt-tiny"
     seed: int = 0
-    # CPU_RECIPE with a higher peak lr: over the demo's 1,850 steps on the whole route, lr
-    # 1e-2 beat 6e-3 and 3e-3 (seed-0 world, median 0.98 / 1.18 / 1.68 m; BENCHMARKS.md); the
-    # 288-step runs on a 16-frame stretch keep 3e-3. The error still falls at 60 epochs, but 50
-    # leave a margin in the 15-minute budget.
+    # CPU_RECIPE with a higher peak lr: over the demo's 1,850 steps on the whole route, 6e-3
+    # beat 3e-3 (median 1.18 / 1.68 m on the seed-0 world, 0.89 / 1.18 m on seed 1); 1e-2 did
+    # better once and went unstable once (BENCHMARKS.md). The 288-step runs on a 16-frame
+    # stretch keep 3e-3. The error still falls at 60 epochs; 50 leave a margin in 15 minutes.
     train: TrainConfig = DEMO_RECIPE
     # Moved copies of the training scans make a fitted network generalise to frames driven
     # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
