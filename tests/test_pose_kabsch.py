@@ -130,3 +130,9 @@ def test_batch_weights_are_normalised_and_zero_rows_fall_back_to_uniform():
     np.testing.assert_allclose(got[:2], uniform[:2], atol=1e-12)
     np.testing.assert_allclose(got[2], kabsch_batch(src[2:, 1:], dst[2:, 1:])[0], atol=1e-12)
     assert np.all(np.isfinite(got))
+
+
+def test_one_correspondence_gives_the_pure_translation() -> None:
+    """A single pair fixes no rotation: the fit is the identity rotation plus dst - src."""
+    T = kabsch(np.array([[1.0, 2.0, 3.0]]), np.array([[4.0, 0.0, -1.0]]))
+    np.testing.assert_allclose(T, make_pose(np.eye(3), [3.0, -2.0, -4.0]), atol=1e-12)

@@ -71,3 +71,16 @@ def test_disabled_refinement_returns_the_start_with_unit_weights():
     T_out, w = refine_pose(src, dst, T, 1.0, RefineParams(enabled=False))
     assert T_out is T
     np.testing.assert_array_equal(w, np.r_[np.zeros(5), np.ones(15)])
+
+
+def test_threshold_floors_at_min_threshold_on_noise_free_data():
+    """Noise-free inliers drive the threshold down to the 1 mm floor, so a correspondence
+    0.5 m off ends with weight 0 (a floor of ~1 m would keep it)."""
+    rng = np.random.default_rng(5)
+    T = random_pose(rng, 20.0)
+    src = rng.uniform(-10, 10, (30, 3))
+    dst = transform(T, src)
+    dst[0] += [0.5, 0.0, 0.0]
+    T_ref, w = refine_pose(src, dst, T, 3.0)
+    assert w[0] == 0.0 and np.all(w[1:] > 0.99)
+    np.testing.assert_allclose(T_ref, T, atol=1e-9)
