@@ -171,6 +171,8 @@ def train_command(
                         ] = Schedule.step,
     warmup_steps: Annotated[int, typer.Option(help="Warm-up steps (schedule cosine).",
                                               min=0)] = 0,
+    grad_clip: Annotated[float, typer.Option(
+        help="Scale gradients down to this global L2 norm (0: no clipping).", min=0.0)] = 0.0,
     seed: int = 20,
     max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).",
                                            min=0)] = 0,
@@ -222,7 +224,7 @@ def train_command(
                          batch_size=batch_size, lr=lr, lr_gamma=lr_gamma,
                          schedule=schedule.value, warmup_steps=warmup_steps, seed=seed,
                          coordinate_scale=coordinate_scale, device=device, max_steps=max_steps,
-                         precision=precision.value)
+                         precision=precision.value, grad_clip=grad_clip)
     pre = replace(preprocess_config_for(spec), rectifier=rectifier.value)
     data = DataConfig(every=every, center_mode=center.value,
                       augment=AugmentConfig(copies=augment_copies), stream=stream,

@@ -132,6 +132,21 @@ def test_hits_bad_magic_and_truncation(tmp_path):
     path.write_bytes(struct.pack("<4HIQ4x", *(44444,) * 4, 2, 5) + b"\x00" * 9)
     with pytest.raises(FormatError, match="hits of the packet at byte 0: expected 2 records"):
         list(nclt.iter_velodyne_hits(path))
+    # The offset of a later packet counts every byte before it: a 24-byte header with 2 hits
+    # of 8 bytes, then a second header at byte 40 with a bad magic.
+    first = struct.pack("<4HIQ4x", *(44444,) * 4, 2, 5) + b"\x00" * 16
+    path.write_bytes(first + struct.pack("<4HIQ4x", 44444, 1, 44444, 44444, 0, 6))
+    with pytest.raises(FormatError, match=r"packet magic at byte 40"):
+        list(nclt.iter_velodyne_hits(path))
+
+
+def test_encoder_checks_the_shape_and_rejects_out_of_range_by_default():
+    with pytest.raises(FormatError, match=r"points: expected \(N, 3\) metres"):
+        nclt.encode_records(np.zeros((2, 4)))
+    with pytest.raises(FormatError, match=r"points: expected \(N, 3\) metres"):
+        nclt.encode_records(np.zeros(3))
+    with pytest.raises(FormatError, match="pass clip=True to clip"):
+        nclt.encode_records([[228.0, 0.0, 0.0]])  # clipping is opt-in
 
 
 def random_track(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:

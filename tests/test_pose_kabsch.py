@@ -111,6 +111,9 @@ def test_compensation_round_trip(seed: int) -> None:
 def test_compensate_rejects_non_rigid() -> None:
     with pytest.raises(PoseError, match="T_plane_44: not a rigid"):
         compensate_pose(np.eye(4), make_pose(2 * np.eye(3), np.zeros(3)))
+    # A rotation block off by 0.1 % is not a rotation (R^T R - I = 2e-3 >> the 1e-6 tolerance).
+    with pytest.raises(PoseError, match="T_star_44: not a rigid"):
+        compensate_pose(make_pose(1.001 * np.eye(3), np.zeros(3)), np.eye(4))
     with pytest.raises(PoseError, match=r"T_star_44: expected a \(4, 4\)"):
         compensate_pose(np.eye(3), np.eye(4))
     assert np.allclose(compensate_pose(np.eye(4), invert(np.eye(4))), np.eye(4))

@@ -114,3 +114,57 @@ def test_truncated_score_hand_values():
     # tau = 3: 1 - r^2 / 9, clipped at 0 -> (1 + 8/9 + 5/9 + 0), (0.75 + 0.75 + 0 + 1)
     np.testing.assert_allclose(score.truncated_score(r2, 3.0), [1 + 8 / 9 + 5 / 9, 2.5],
                                rtol=1e-15)
+
+
+def test_defaults_are_the_documented_ones():
+    """The docstring's defaults: the public SC2-PCR inlier threshold (3 m), 10,000 samples at
+    most in batches of 256, 99.9 % confidence, the degeneracy bounds, seed 0."""
+    p = RansacParams()
+    assert (p.inlier_threshold, p.max_iterations, p.confidence, p.batch_size) == (
+        3.0, 10_000, 0.999, 256)
+    assert (p.min_triangle_ratio, p.min_side, p.seed) == (0.01, 1e-3, 0)
+    with pytest.raises(AttributeError):
+        p.seed = 1  # frozen: one params object may be shared by many solves
+    for confidence in (0.0, 1.0):
+        with pytest.raises(PoseError, match=r"confidence: expected \(0, 1\)"):
+            RansacParams(confidence=confidence)
+
+
+def test_shape_bounds_are_strict_at_their_exact_values():
+    line = np.array([[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]])
+    assert not ransac.well_shaped(line, 0.0, 1e-3)[0]  # area 0 is never > 0
+    # Longest side exactly min_side (squared lengths 1, 0.5, 0.5: exact in binary) is rejected.
+    tri = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 0.5, 0.0]]])
+    assert ransac.well_shaped(tri, 0.01, 0.999)[0]
+    assert not ransac.well_shaped(tri, 0.01, 1.0)[0]
+
+
+def test_a_sample_must_be_well_shaped_in_both_frames():
+    """A good local triangle whose world points are collinear is degenerate too."""
+    src = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 3.0, 0.0]])
+    dst = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [2.0, 2.0, 0.0]])
+    with pytest.raises(PoseError, match=r"ransac: all 60 samples were degenerate"):
+        ransac.best_hypothesis(src, dst, RansacParams(max_iterations=60, batch_size=30))
+    with pytest.raises(PoseError, match=r"degenerate"):
+        ransac.best_hypothesis(dst, src, RansacParams(max_iterations=60, batch_size=30))
+
+
+def test_adaptive_count_uses_the_inliers_within_the_threshold(monkeypatch):
+    """50 exact correspondences, 20 at 2.7 m (inside tau = 3 m), 10 at 4 m and 20 far: the
+    best hypothesis is the exact one, and its inlier ratio (r < tau) is 70 / 100."""
+    rng = np.random.default_rng(4)
+    src = rng.uniform(-20, 20, (100, 3))
+    T = random_pose(rng, 30.0)
+    dst = transform(T, src)
+    unit = rng.normal(size=(100, 3))
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    dst[50:70] += 2.7 * unit[50:70]
+    dst[70:80] += 4.0 * unit[70:80]
+    dst[80:] += 50.0 * unit[80:]
+    ratios: list[float] = []
+    real = ransac.required_iterations
+    monkeypatch.setattr(ransac, "required_iterations",
+                        lambda w, c: ratios.append(w) or real(w, c))
+    best = ransac.best_hypothesis(src, dst, RansacParams(batch_size=64))
+    np.testing.assert_allclose(best, T, atol=1e-9)
+    assert ratios[-1] == pytest.approx(0.7)

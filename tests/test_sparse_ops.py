@@ -117,6 +117,11 @@ def test_defaults_are_submanifold_undilated_and_cyclic():
     up = sparse_conv_transpose(x, w, 3)
     ref = dense_conv_transpose(densify(x, SHAPE), w, 3, 1, 1, True, SHAPE)
     torch.testing.assert_close(up.feats, gather_dense(ref, up.coords, 1))
+    # Stride 1 keeps the input's sites: a strided default would pass the value checks above
+    # (a stride-2 window at an even site is the stride-1 window there), not this one.
+    for out in (y, pooled, up):
+        assert out.stride == 1
+        assert torch.equal(out.coords, x.coords)
 
 
 def _gradcheck_input(seed, channels=2):

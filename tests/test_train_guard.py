@@ -7,13 +7,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+import torch
 
 from leader.checkpoint import load_checkpoint
 from leader.data.learning import prepare_sample, scene_center
-from leader.errors import TrainingError
+from leader.errors import ConfigError, TrainingError
 from leader.geometry.se3 import make_pose, rot_z
 from leader.preprocess import PreprocessConfig
 from leader.train import TrainConfig, train
+from leader.train.guard import check_gradients
 from leader.train.metrics import read_metrics
 from leader.train.sampler import epoch_batches
 from tests import scenes
@@ -85,3 +87,45 @@ def test_resume_with_another_config_is_refused_unless_forced(samples, tmp_path):
     result = train(changed, s, PRE, center, tmp_path, progress=False,
                    extras=TrainExtras(force=True))
     assert result.steps == 4
+
+
+def _grads(seed: int, scale: float) -> list[torch.nn.Parameter]:
+    gen = torch.Generator().manual_seed(seed)
+    params = [torch.nn.Parameter(torch.zeros(shape, dtype=torch.float64))
+              for shape in ((3, 4), (5,), (2, 2, 2))]
+    for p in params:
+        p.grad = scale * torch.randn(p.shape, generator=gen, dtype=torch.float64)
+    return params
+
+
+def test_gradient_norm_is_global_and_clipping_bounds_it():
+    params = _grads(0, 10.0)
+    before = [p.grad.clone() for p in params]
+    expected = float(torch.cat([g.flatten() for g in before]).norm())
+    # The returned norm is the L2 norm of all gradients together, not a sum of per-tensor norms.
+    assert check_gradients(params, 1, 0, ["a"]) == pytest.approx(expected, rel=1e-12)
+    assert all(torch.equal(p.grad, g) for p, g in zip(params, before, strict=True))
+    # Above the bound every gradient is scaled by one factor: direction kept, norm = bound.
+    assert check_gradients(params, 1, 0, ["a"], max_norm=expected / 4) == pytest.approx(expected)
+    for p, g in zip(params, before, strict=True):
+        torch.testing.assert_close(p.grad, g / 4, rtol=1e-12, atol=0)
+    # Below the bound nothing changes.
+    small = _grads(1, 1e-3)
+    kept = [p.grad.clone() for p in small]
+    check_gradients(small, 1, 0, ["a"], max_norm=1.0)
+    assert all(torch.equal(p.grad, g) for p, g in zip(small, kept, strict=True))
+
+
+def test_clipped_training_logs_the_norm_and_refuses_a_negative_bound(samples, tmp_path):
+    s, center = samples
+    with pytest.raises(ConfigError, match="grad_clip must be >= 0"):
+        dataclasses.replace(CONFIG, grad_clip=-1.0)
+    free = train(CONFIG, s, PRE, center, tmp_path / "free", progress=False)
+    norms = [float(r["grad_norm"]) for r in read_metrics(tmp_path / "free" / "metrics.csv")
+             if r["kind"] == "step"]
+    assert len(norms) == 4 and all(n > 0 for n in norms)
+    # A bound below the first step's norm changes the first update and so every later loss.
+    clipped = train(dataclasses.replace(CONFIG, grad_clip=norms[0] / 10), s, PRE, center,
+                    tmp_path / "clipped", progress=False)
+    assert clipped.losses[0] == free.losses[0]
+    assert all(a != b for a, b in zip(clipped.losses[1:], free.losses[1:], strict=True))

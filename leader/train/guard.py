@@ -21,14 +21,19 @@ def check_loss(loss: float, step: int, epoch: int, names: Sequence[str]) -> None
 
 
 def check_gradients(params: Iterable[torch.nn.Parameter], step: int, epoch: int,
-                    names: Sequence[str]) -> None:
-    """Raise when any gradient holds a NaN or an infinity (one fused norm per tensor)."""
+                    names: Sequence[str], max_norm: float = 0.0) -> float:
+    """Raise when any gradient holds a NaN or an infinity; return the global L2 norm of all
+    gradients, after scaling them down to ``max_norm`` when it is > 0 and exceeded (the
+    usual norm clipping: the direction of the step is kept, only its length is bounded)."""
     grads = [p.grad for p in params if p.grad is not None]
     if not grads:
-        return
-    total = torch.stack(torch._foreach_norm(grads)).sum()
-    if not bool(torch.isfinite(total)):
+        return 0.0
+    norm = float(torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads))))
+    if not math.isfinite(norm):
         raise TrainingError(_message("a gradient is not finite", step, epoch, names))
+    if max_norm > 0 and norm > max_norm:
+        torch._foreach_mul_(grads, max_norm / norm)
+    return norm
 
 
 def _message(what: str, step: int, epoch: int, names: Sequence[str]) -> str:

@@ -1,8 +1,9 @@
 """Training scalars: ``RUN/metrics.csv`` (one row per step, one per validation) and TensorBoard.
 
-Step rows carry (step, epoch, loss, lr, seconds); validation rows carry the epoch's validation
-metrics at the step they were taken. A resumed run first drops the rows after the restored
-step (written by the interrupted run after its last save), so the file matches the state.
+Step rows carry (step, epoch, loss, lr, seconds, grad_norm: the global gradient norm before
+any clipping); validation rows carry the epoch's validation metrics at the step they were
+taken. A resumed run first drops the rows after the restored step (written by the interrupted
+run after its last save), so the file matches the state.
 TensorBoard event files are written under ``RUN/tensorboard`` when the package is installed.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 from leader.io import atomic_write_text
 
 METRICS_FILE = "metrics.csv"
-STEP_FIELDS = ("step", "epoch", "loss", "lr", "seconds")
+STEP_FIELDS = ("step", "epoch", "loss", "lr", "seconds", "grad_norm")
 VAL_FIELDS = ("val_loss", "val_error_m", "val_within_1m", "val_scans")
 COLUMNS = ("kind", *STEP_FIELDS, *VAL_FIELDS)
 
@@ -41,13 +42,16 @@ class MetricsLog:
                                        for r in rows]
         atomic_write_text(self.path, "\n".join(lines) + "\n")
 
-    def step(self, step: int, epoch: int, loss: float, lr: float, seconds: float) -> None:
+    def step(self, step: int, epoch: int, loss: float, lr: float, seconds: float,
+             grad_norm: float) -> None:
         self._csv.writerow({"kind": "step", "step": step, "epoch": epoch, "loss": f"{loss:.6g}",
-                            "lr": f"{lr:.6g}", "seconds": f"{seconds:.4f}"})
+                            "lr": f"{lr:.6g}", "seconds": f"{seconds:.4f}",
+                            "grad_norm": f"{grad_norm:.6g}"})
         self._file.flush()
         if self._tb is not None:
             self._tb.add_scalar("train/loss", loss, step)
             self._tb.add_scalar("train/lr", lr, step)
+            self._tb.add_scalar("train/grad_norm", grad_norm, step)
 
     def validation(self, step: int, epoch: int, metrics: dict[str, float]) -> None:
         self._csv.writerow({"kind": "val", "step": step, "epoch": epoch}

@@ -72,6 +72,7 @@ class TrainConfig:
     reuse_maps: bool = True  # keep every scan's neighbour maps in memory across epochs
     checkpoint_every: int = 0  # also save the state every this many steps (0: per epoch)
     precision: str = "fp32"  # | "bf16" (autocast, for CUDA) | "fp64" (leader.train.precision)
+    grad_clip: float = 0.0  # scale gradients down to this global L2 norm (0: no clipping)
 
     def __post_init__(self) -> None:
         get_loss(self.loss)
@@ -81,6 +82,8 @@ class TrainConfig:
             raise ConfigError(f"schedule: expected one of {SCHEDULES}, got {self.schedule!r}")
         if self.warmup_steps < 0 or not 0 <= self.final_lr_ratio <= 1:
             raise ConfigError("warmup_steps must be >= 0 and final_lr_ratio in [0, 1]")
+        if not self.grad_clip >= 0:
+            raise ConfigError(f"grad_clip must be >= 0 (0: off), got {self.grad_clip}")
         check_precision(self.precision)
 
     def total_steps(self, num_samples: int) -> int:
@@ -314,7 +317,8 @@ def _run_epoch(run: _Run, p: _Progress) -> None:
             check_loss(value, p.step + 1, p.epoch, names)
             run.opt.zero_grad(set_to_none=True)
             loss.backward()
-            check_gradients(run.model.parameters(), p.step + 1, p.epoch, names)
+            grad_norm = check_gradients(run.model.parameters(), p.step + 1, p.epoch, names,
+                                        config.grad_clip)
             lr = run.opt.param_groups[0]["lr"]
             run.opt.step()
             if run.sched.per == "step":
@@ -323,17 +327,17 @@ def _run_epoch(run: _Run, p: _Progress) -> None:
             p.losses.append(value)
             seconds = time.perf_counter() - t0
             run.seconds += seconds
-            _after_step(run, p, lr, seconds)
+            _after_step(run, p, lr, seconds, grad_norm)
             bar.update(1)
             bar.set_postfix(loss=f"{value:.3f}")
             if _finished(config, p):
                 break
 
 
-def _after_step(run: _Run, p: _Progress, lr: float, seconds: float) -> None:
+def _after_step(run: _Run, p: _Progress, lr: float, seconds: float, grad_norm: float) -> None:
     """Log the step, save when due, call the monitor when due."""
     if run.log is not None:
-        run.log.step(p.step, p.epoch, p.losses[-1], lr, seconds)
+        run.log.step(p.step, p.epoch, p.losses[-1], lr, seconds, grad_norm)
     if run.config.checkpoint_every and p.step % run.config.checkpoint_every == 0:
         run.save(p)
     if run.monitor is not None and run.monitor_every and p.step % run.monitor_every == 0:
