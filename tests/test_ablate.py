@@ -197,18 +197,21 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
 
 # Measured with benchmarks/measure_ablation_trends.py on a fresh nclt-tiny seed-0 world (after
 # the firing-time sensor; copies keep the recorded heading, as in the paper's training), mean
-# position error (m) on the 28 test frames along the stretch, training seeds 20 (the test's)
-# and 21 (BENCHMARKS.md, "Ablation"):
-#   ST + TRR normal 0.631 / 0.682, random yaw 0.629 / 0.674 (0.4 % and 1.2 % apart);
-#   Cartesian + TRR random yaw 7.49 / 6.45 (11.9x and 9.6x the ST error);
-#   ST + mean loss 0.750 / 0.598: TRR is better on seed 20 (0.84x) and worse on 21 (1.14x),
-#   so the test allows TRR up to MEAN_LOSS_SLACK above the mean loss (the seed spread);
-#   quartile scene errors 1.81, 1.57, 5.47, 8.28 / 1.58, 2.57, 4.20, 7.13: the top two
-#   quartiles swap on seed 20, so only Q2 < Q3 < Q4 and Q1 < Q3 are asserted;
-#   quartile poses 0.84, 0.61, 1.87, 2.74 / 0.87, 0.69, 1.30, 1.86 (only top < bottom).
+# position error (m) on the 28 test frames along the stretch, training seeds 20 (the test's),
+# 21, 22 and 23 (BENCHMARKS.md, "Ablation"):
+#   ST + TRR normal 0.631 / 0.682 / 0.722 / 0.706, random yaw within 1.2 % of it on every seed;
+#   Cartesian + TRR random yaw 7.49 / 6.45 / 15.5 / 8.66 (9.6x-21.5x the ST error);
+#   ST + mean loss 0.750 / 0.598 / 0.751 / 0.770: TRR is better on three seeds (0.84x, 0.96x,
+#   0.92x) and worse on one (1.14x; 0.96x on average), so the test allows TRR up to
+#   MEAN_LOSS_SLACK above the mean loss (the seed spread);
+#   quartile scene errors 1.81, 1.57, 5.47, 8.28 / 1.58, 2.57, 4.20, 7.13 / 2.07, 1.86, 4.76,
+#   10.31 / 1.89, 1.96, 4.77, 9.59: the top two quartiles swap on seeds 20 and 22, so only
+#   Q2 < Q3 < Q4 and Q1 < Q3 are asserted;
+#   quartile poses: the top quartile below the bottom one on every seed (0.84-1.12 against
+#   1.86-4.28), the order between them varies.
 YAW_RATIO = 3.0  # the acceptance: w/o ST, random yaw costs >= 3x the error with ST
 YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured <= 1.2 %)
-MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.84x and 1.14x)
+MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.84x-1.14x)
 
 
 def _shared_checkpoint(root):
