@@ -124,7 +124,8 @@ def test_clipped_training_logs_the_norm_and_refuses_a_negative_bound(samples, tm
     norms = [float(r["grad_norm"]) for r in read_metrics(tmp_path / "free" / "metrics.csv")
              if r["kind"] == "step"]
     assert len(norms) == 4 and all(n > 0 for n in norms)
-    # A bound below the first step's norm changes the first update and so every later loss.
+    # A bound below every step's norm scales each step's gradient by its own factor; Adam is
+    # invariant to one constant factor, not to these, so every loss after the first differs.
     clipped = train(dataclasses.replace(CONFIG, grad_clip=norms[0] / 10), s, PRE, center,
                     tmp_path / "clipped", progress=False)
     assert clipped.losses[0] == free.losses[0]
