@@ -34,7 +34,8 @@ class DemoConfig:
     # CPU_RECIPE with a higher peak lr: over the demo's 1,850 steps on the whole route, 6e-3
     # beat 3e-3 (median 1.18 / 1.68 m on the seed-0 world, 0.89 / 1.18 m on seed 1); 1e-2 did
     # better once and went unstable once (BENCHMARKS.md). The 288-step runs on a 16-frame
-    # stretch keep 3e-3. The error still falls at 60 epochs; 50 leave a margin in 15 minutes.
+    # stretch keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m median against
+    # 1.18 / 1.76 m on the seed-0 world) but take ~930 s of training; 50 fit in 15 minutes.
     train: TrainConfig = DEMO_RECIPE
     # Moved copies of the training scans make a fitted network generalise to frames driven
     # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
