@@ -72,6 +72,16 @@ def _positive(value: float) -> float:
     return value
 
 
+def _azimuth_bins(value: int) -> int:
+    """Callback: azimuth bins the phase alignment can use (a multiple of its 16 bins)."""
+    from leader.preprocess import PreprocessConfig
+
+    phase_bins = PreprocessConfig.phase_bins
+    if value < phase_bins or value % phase_bins:
+        raise typer.BadParameter(f"expected a multiple of phase_bins={phase_bins}, got {value}")
+    return value
+
+
 def _fraction(value: float) -> float:
     """Callback: a number in (0, 1]."""
     if not 0 < value <= 1:
@@ -181,6 +191,11 @@ def train_command(
                                                     callback=_positive)] = 1.0,
     center: Annotated[Center, typer.Option(help="Scene centre.")] = Center.public,
     rectifier: Annotated[Rectifier, typer.Option(help="Ground rectifier.")] = Rectifier.patchwork,
+    voxel_size: Annotated[float, typer.Option(
+        help="Voxel size delta, m (paper: 0.2).", callback=_positive)] = 0.2,
+    azimuth_bins: Annotated[int, typer.Option(
+        help="Azimuth bins L_x (paper: 1024), a multiple of the 16-bin phase step.",
+        callback=_azimuth_bins)] = 1024,
     augment_copies: Annotated[int, typer.Option(
         help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.",
         min=0)] = 0,
@@ -209,8 +224,8 @@ def train_command(
     Under torchrun (torchrun --nproc-per-node N -m leader train ...) every process trains its
     share of each batch: gloo on CPU, nccl on CUDA.
     """
-    from dataclasses import replace
 
+    from leader.config import ProjectionConfig
     from leader.data.augment import AugmentConfig
     from leader.data.learning import preprocess_config_for
     from leader.data.specs import load_spec
@@ -225,7 +240,8 @@ def train_command(
                          schedule=schedule.value, warmup_steps=warmup_steps, seed=seed,
                          coordinate_scale=coordinate_scale, device=device, max_steps=max_steps,
                          precision=precision.value, grad_clip=grad_clip)
-    pre = replace(preprocess_config_for(spec), rectifier=rectifier.value)
+    pre = preprocess_config_for(spec, rectifier=rectifier.value, projection=ProjectionConfig(
+        voxel_size=voxel_size, azimuth_bins=azimuth_bins))
     data = DataConfig(every=every, center_mode=center.value,
                       augment=AugmentConfig(copies=augment_copies), stream=stream,
                       cache_workers=cache_workers, compress=compress,
@@ -314,8 +330,15 @@ def demo(
         "runs/demo"),
     preset: Annotated[str, typer.Option(help="Synthetic dataset preset.")] = "nclt-tiny",
     seed: int = 0,
-    epochs: Annotated[int, typer.Option(help="Training epochs of the tiny network.",
-                                        min=1)] = 50,
+    epochs: Annotated[int | None, typer.Option(
+        help="Training epochs of the tiny network (default: the demo's recipe).",
+        min=1, show_default=False)] = None,
+    voxel_size: Annotated[float | None, typer.Option(
+        help="Voxel size, m (default: the paper's 0.2).",
+        callback=lambda v: v if v is None else _positive(v), show_default=False)] = None,
+    azimuth_bins: Annotated[int | None, typer.Option(
+        help="Azimuth bins, a multiple of 16 (default: the paper's 1024).",
+        callback=lambda v: v if v is None else _azimuth_bins(v), show_default=False)] = None,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
@@ -323,8 +346,11 @@ def demo(
     from leader.demo import DemoConfig, run_demo
 
     base = DemoConfig()
-    cfg = replace(base, dataset_preset=preset, seed=seed,
-                  train=replace(base.train, epochs=epochs))
+    grid = base.projection
+    projection = replace(grid, voxel_size=voxel_size or grid.voxel_size,
+                         azimuth_bins=azimuth_bins or grid.azimuth_bins)
+    cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
+                  train=replace(base.train, epochs=epochs or base.train.epochs))
     summary = run_demo(out, cfg)
     console.print(f"report: {out / 'report.md'} ({summary['seconds']['total']:.0f} s)")
     Console().print((out / "report.md").read_text())

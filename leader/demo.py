@@ -16,15 +16,21 @@ from pathlib import Path
 
 import numpy as np
 
-from leader.config import to_dict
+from leader.config import ProjectionConfig, from_dict, to_dict
 from leader.data.augment import AugmentConfig
 from leader.data.specs import load_spec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.train import CPU_RECIPE, TrainConfig
 
-YAW_ANGLES_DEG = (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3)  # see DemoConfig.train
+DEMO_PROJECTION = ProjectionConfig()  # the paper's grid; see DemoConfig.projection
+
+
+def yaw_angles_deg(projection: ProjectionConfig, phase_bins: int = 16) -> tuple[float, ...]:
+    """The yaw study's turns: one encoder stride (on the grid), 90, 180, and three off it."""
+    step = 360.0 * phase_bins / projection.azimuth_bins
+    return (step, 90.0, 180.0, 1.0, step / 2, 33.3)
 
 
 @dataclass(frozen=True)
@@ -37,6 +43,11 @@ class DemoConfig:
     # stretch keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m median against
     # 1.18 / 1.76 m on the seed-0 world) but take ~930 s of training; 50 fit in 15 minutes.
     train: TrainConfig = DEMO_RECIPE
+    # The paper's grid (0.2 m, 1,024 azimuth bins). A coarser one (0.3 m, 672 bins) has 0.62x
+    # the voxels and trains 1.4x faster, so 70 epochs fit where 50 do; it helped the seed-0
+    # world (median 1.08 / 1.09 m against 1.18 / 1.76 m) and hurt seed 1 (1.30 against
+    # 0.89 m), with seed 2 unchanged (BENCHMARKS.md): no net gain. ``leader demo --voxel-size``.
+    projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
     # Moved copies of the training scans make a fitted network generalise to frames driven
     # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
     # they cost more passes over each recorded scan than they buy (1.33 m against 0.93 m
@@ -71,6 +82,7 @@ def _metrics_rows(metrics: dict[str, PoseMetrics]) -> list[str]:
 def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool = True
              ) -> dict:
     """Run every step into ``out_dir`` (each resumes from what is already there)."""
+    from leader.data.learning import preprocess_config_for
     from leader.data.sequence import split_frames
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
     from leader.eval.yaw import yaw_study
@@ -84,7 +96,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     spec = load_spec("synthetic-nclt")
     t1 = time.perf_counter()
     data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment)
-    result = train_on_dataset(spec, root, out / "train", cfg.train, data, progress=progress)
+    preprocess = preprocess_config_for(spec, projection=cfg.projection)
+    result = train_on_dataset(spec, root, out / "train", cfg.train, data, preprocess,
+                              progress=progress)
     t2 = time.perf_counter()
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
                                  EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes),
@@ -98,7 +112,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     xyzi = np.column_stack([scan.points, scan.intensity]).astype(np.float64)
     reloc = Relocalizer.from_checkpoint(
         result.checkpoint, inference=InferenceConfig(phase_passes=cfg.phase_passes))
-    yaw_rows = yaw_study(reloc, xyzi, YAW_ANGLES_DEG, frame.pose_44)
+    yaw_rows = yaw_study(reloc, xyzi, yaw_angles_deg(cfg.projection), frame.pose_44)
     summary = {
         "config": to_dict(cfg), "sequences": sequences,
         "train": {"steps": result.steps, "first_loss": result.losses[0],
@@ -165,7 +179,8 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         *_metrics_rows(turned.per_sequence | {"all": turned.overall}), "",
         "## Yaw study on one test scan", "",
         "The scan is phase-aligned before voxelization (its canonical azimuth is turned onto "
-        "the 5.625 deg encoder grid), so every turn, on or off the grid, should be an exact "
+        f"the {yaw_angles_deg(from_dict(ProjectionConfig, s['config']['projection']))[0]:g} deg "
+        "encoder grid), so every turn, on or off the grid, should be an exact "
         "symmetry of the pose; measured here against the exactly rotated pose.", "",
         "| yaw deg | pose change m | pose change deg | residual median m | p90 m | "
         "un-turned median m | selected half median m |",

@@ -60,8 +60,9 @@ class PreprocessConfig:
             raise ConfigError("phase_align: aligns the azimuth of the cylindrical grid; set "
                               f"phase_align=False with projection.grid={self.projection.grid!r}")
         if self.phase_bins < 1 or self.projection.azimuth_bins % self.phase_bins:
-            raise ConfigError(f"phase_bins: expected a divisor of projection.azimuth_bins="
-                              f"{self.projection.azimuth_bins}, got {self.phase_bins}")
+            raise ConfigError(f"phase_bins / projection.azimuth_bins: expected azimuth bins "
+                              f"that are a multiple of phase_bins={self.phase_bins}, got "
+                              f"{self.projection.azimuth_bins}")
 
     @property
     def phase_step_rad(self) -> float:

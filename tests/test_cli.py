@@ -71,6 +71,9 @@ BAD_TRAIN = [
     (["--val-split", "valid"], "'valid' is not one of 'train', 'test' or ''"),
     (["--workers", "-1"], "--workers"),
     (["--fresh-copies", "2"], "--fresh-copies"),
+    (["--voxel-size", "0"], "expected a finite number > 0"),
+    (["--azimuth-bins", "1000"], "expected a multiple of phase_bins=16, got 1000"),
+    (["--azimuth-bins", "8"], "expected a multiple of phase_bins=16, got 8"),
 ]
 
 
@@ -152,3 +155,45 @@ def test_checkpoint_with_wrong_weight_shapes_is_one_clear_error(tmp_path):
     err = " ".join(proc.stderr.split())
     assert f"{ckpt}: field 'state_dict'" in err and "size mismatch" in err and name in err
     assert "Traceback" not in proc.stderr + proc.stdout
+
+
+def test_train_passes_the_voxel_grid_to_the_preprocessing(paths, monkeypatch):
+    import leader.train.workflow as workflow
+
+    seen = {}
+
+    def capture(spec, root, out, config, data, pre, **kwargs):
+        seen["projection"] = pre.projection
+        raise SystemExit(0)
+
+    monkeypatch.setattr(workflow, "train_on_dataset", capture)
+    result = CliRunner().invoke(cli.app, train_args(paths, "--voxel-size", "0.3",
+                                                    "--azimuth-bins", "672"))
+    assert result.exit_code == 0, result.output
+    assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.3, 672)
+    CliRunner().invoke(cli.app, train_args(paths))
+    assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.2, 1024)
+
+
+def test_demo_options_reach_its_config(tmp_path, monkeypatch):
+    import leader.demo as demo
+
+    seen = []
+
+    def capture(out, cfg):
+        seen.append(cfg)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(demo, "run_demo", capture)
+    runner = CliRunner()
+    assert runner.invoke(cli.app, ["demo", "--out", str(tmp_path)]).exit_code == 0
+    assert seen[-1] == demo.DemoConfig()
+    result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--epochs", "3",
+                                     "--voxel-size", "0.3", "--azimuth-bins", "672"])
+    assert result.exit_code == 0, result.output
+    cfg = seen[-1]
+    assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins) == (
+        3, 0.3, 672)
+    assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
+    assert_refused(runner.invoke(cli.app, ["demo", "--azimuth-bins", "100"]),
+                   "expected a multiple of phase_bins=16, got 100")

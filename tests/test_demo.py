@@ -44,3 +44,12 @@ def test_each_target_can_fail():
     s = copy.deepcopy(_summary())
     s["yaw_study"].append({"pose_translation_change_m": 0.3, "pose_rotation_change_deg": 0.0})
     assert [c.name for c in acceptance(s) if not c.met] == ["yaw study: largest pose change"]
+
+
+def test_the_yaw_study_turns_by_one_stride_of_the_demos_grid():
+    from leader.config import ProjectionConfig
+    from leader.demo import yaw_angles_deg
+
+    assert yaw_angles_deg(ProjectionConfig()) == (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
+    step = yaw_angles_deg(ProjectionConfig(voxel_size=0.3, azimuth_bins=672))[0]
+    assert step * 672 / 360 == 16  # one stride of the encoder, in azimuth bins
