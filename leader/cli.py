@@ -334,10 +334,10 @@ def demo(
         help="Training epochs of the tiny network (default: the demo's recipe).",
         min=1, show_default=False)] = None,
     voxel_size: Annotated[float | None, typer.Option(
-        help="Voxel size, m (default: the paper's 0.2).",
+        help="Voxel size, m (default: the demo's 0.3; the paper's is 0.2).",
         callback=lambda v: v if v is None else _positive(v), show_default=False)] = None,
     azimuth_bins: Annotated[int | None, typer.Option(
-        help="Azimuth bins, a multiple of 16 (default: the paper's 1024).",
+        help="Azimuth bins, a multiple of 16 (default: the demo's 672; the paper's 1024).",
         callback=lambda v: v if v is None else _azimuth_bins(v), show_default=False)] = None,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""

@@ -23,8 +23,8 @@ from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.train import CPU_RECIPE, TrainConfig
 
-DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3)  # see DemoConfig.train
-DEMO_PROJECTION = ProjectionConfig()  # the paper's grid; see DemoConfig.projection
+DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=70)  # see DemoConfig.train and .projection
+DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 
 
 def yaw_angles_deg(projection: ProjectionConfig, phase_bins: int = 16) -> tuple[float, ...]:
@@ -41,12 +41,15 @@ class DemoConfig:
     # beat 3e-3 (median 1.18 / 1.68 m on the seed-0 world, 0.89 / 1.18 m on seed 1); 1e-2 did
     # better once and went unstable once (BENCHMARKS.md). The 288-step runs on a 16-frame
     # stretch keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m median against
-    # 1.18 / 1.76 m on the seed-0 world) but take ~930 s of training; 50 fit in 15 minutes.
+    # 1.18 / 1.76 m on the seed-0 world) but take ~930 s on the paper's grid; 70 epochs on the
+    # coarser grid below fit in 15 minutes.
     train: TrainConfig = DEMO_RECIPE
-    # The paper's grid (0.2 m, 1,024 azimuth bins). A coarser one (0.3 m, 672 bins) has 0.62x
-    # the voxels and trains 1.4x faster, so 70 epochs fit where 50 do; it helped the seed-0
-    # world (median 1.08 / 1.09 m against 1.18 / 1.76 m) and hurt seed 1 (1.30 against
-    # 0.89 m), with seed 2 unchanged (BENCHMARKS.md): no net gain. ``leader demo --voxel-size``.
+    # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
+    # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
+    # and 22 on worlds 0-2 it cut the mean median error from 1.01 to 0.93 m, the mean error
+    # from 1.31 to 1.13 m, the mean orientation from 1.54 to 1.18 deg (<= 2 deg on every run)
+    # and the selected-half residual by ~40 % (BENCHMARKS.md). The paper's grid:
+    # ``leader demo --voxel-size 0.2 --azimuth-bins 1024 --epochs 50``.
     projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
     # Moved copies of the training scans make a fitted network generalise to frames driven
     # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
