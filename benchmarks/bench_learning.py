@@ -6,7 +6,8 @@ test and a profile of the training step.
     python benchmarks/bench_learning.py profile --root DIR
 
 ``DIR`` is a dataset written by ``leader synth`` (e.g. ``--preset nclt-tiny``). Every rung of
-the ladder trains the demo recipe (``leader.demo.DemoConfig``) on 1, 8 or all (0) training
+the ladder trains the demo recipe (``leader.demo.DemoConfig``, on its voxel grid unless
+``--paper-grid``) on 1, 8 or all (0) training
 scans and reports, every ``--every`` steps, the median scene-coordinate error of all encoder
 output voxels and of the reliable half (eq. selection) on those scans and on the test run, in
 eval mode, against steps and against training seconds (evaluation time excluded).
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from leader.config import ProjectionConfig
 from leader.data.batch import batch_samples
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import split_frames
@@ -40,12 +42,12 @@ def _step(model, samples: list, loss: str, spaces: list | None = None) -> torch.
     return batch_loss(model, batch_samples(samples, spaces), loss).per_scan_b.mean()
 
 
-def _data(root: Path, cache: Path, center_mode: str):
+def _data(root: Path, cache: Path, cfg: DemoConfig):
     spec = load_spec("synthetic-nclt")
-    pre = preprocess_config_for(spec)
+    pre = preprocess_config_for(spec, projection=cfg.projection)
     frames = split_frames(spec, root, "train")
     center = scene_center(np.stack([f.pose_44 for f in frames]), pre.projection.max_range,
-                          center_mode)
+                          cfg.center_mode)
     train = prepare_samples(frames, spec, pre, center, 16, cache, progress=False)
     test = prepare_samples(split_frames(spec, root, "test"), spec, pre, center, 16, cache,
                            progress=False)
@@ -57,7 +59,7 @@ def _subset(samples: list, n: int) -> list:
 
 
 def ladder(args, cfg: DemoConfig) -> None:
-    train_all, test, pre, center = _data(args.root, args.cache, cfg.center_mode)
+    train_all, test, pre, center = _data(args.root, args.cache, cfg)
     print("| scans | step | seconds | train median m | train reliable m | test median m "
           "| test reliable m |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
@@ -88,7 +90,7 @@ class _LadderMonitor:
 
 def lr_range(args, cfg: DemoConfig) -> None:
     """Loss against an exponentially increasing learning rate (Smith's range test)."""
-    samples, _, pre, _ = _data(args.root, args.cache, cfg.center_mode)
+    samples, _, pre, _ = _data(args.root, args.cache, cfg)
     from leader.model import LeaderNet, make_config
 
     torch.manual_seed(cfg.train.seed)
@@ -123,7 +125,7 @@ def profile(args, cfg: DemoConfig) -> None:
     from torch.profiler import ProfilerActivity
     from torch.profiler import profile as torch_profile
 
-    samples, _, pre, center = _data(args.root, args.cache, cfg.center_mode)
+    samples, _, pre, center = _data(args.root, args.cache, cfg)
     tcfg = replace(cfg.train, epochs=1, max_steps=3)
     with tempfile.TemporaryDirectory() as run:
         model = train(tcfg, samples[: 3 * tcfg.batch_size], pre, center, run,
@@ -154,10 +156,13 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=50)
     ap.add_argument("--lr-min", type=float, default=1e-5)
     ap.add_argument("--lr-max", type=float, default=1e-1)
+    ap.add_argument("--paper-grid", action="store_true",
+                    help="the paper's 0.2 m / 1,024-bin grid instead of the demo's")
     args = ap.parse_args()
     args.rungs = [int(v) for v in args.rungs.split(",")]
     args.cache = args.cache or args.root / ".bench_cache"
-    {"ladder": ladder, "lrrange": lr_range, "profile": profile}[args.what](args, DemoConfig())
+    cfg = DemoConfig(projection=ProjectionConfig()) if args.paper_grid else DemoConfig()
+    {"ladder": ladder, "lrrange": lr_range, "profile": profile}[args.what](args, cfg)
 
 
 if __name__ == "__main__":

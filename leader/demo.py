@@ -16,20 +16,21 @@ from pathlib import Path
 
 import numpy as np
 
-from leader.config import ProjectionConfig, from_dict, to_dict
+from leader.config import ProjectionConfig, to_dict
 from leader.data.augment import AugmentConfig
 from leader.data.specs import load_spec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
+from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig
 
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=70)  # see DemoConfig.train and .projection
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 
 
-def yaw_angles_deg(projection: ProjectionConfig, phase_bins: int = 16) -> tuple[float, ...]:
+def yaw_angles_deg(preprocess: PreprocessConfig) -> tuple[float, ...]:
     """The yaw study's turns: one encoder stride (on the grid), 90, 180, and three off it."""
-    step = 360.0 * phase_bins / projection.azimuth_bins
+    step = float(np.rad2deg(preprocess.phase_step_rad))
     return (step, 90.0, 180.0, 1.0, step / 2, 33.3)
 
 
@@ -115,13 +116,14 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     xyzi = np.column_stack([scan.points, scan.intensity]).astype(np.float64)
     reloc = Relocalizer.from_checkpoint(
         result.checkpoint, inference=InferenceConfig(phase_passes=cfg.phase_passes))
-    yaw_rows = yaw_study(reloc, xyzi, yaw_angles_deg(cfg.projection), frame.pose_44)
+    angles_deg = yaw_angles_deg(preprocess)
+    yaw_rows = yaw_study(reloc, xyzi, angles_deg, frame.pose_44)
     summary = {
         "config": to_dict(cfg), "sequences": sequences,
         "train": {"steps": result.steps, "first_loss": result.losses[0],
                   "last_loss": result.losses[-1]},
         "eval": normal.as_dict(), "eval_random_yaw": turned.as_dict(),
-        "yaw_study": [r.as_dict() for r in yaw_rows],
+        "yaw_study": [r.as_dict() for r in yaw_rows], "yaw_grid_deg": angles_deg[0],
         "seconds": {"generate": t1 - t0, "train": t2 - t1, "evaluate": t3 - t2,
                     "total": time.perf_counter() - t0},
     }
@@ -182,7 +184,7 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         *_metrics_rows(turned.per_sequence | {"all": turned.overall}), "",
         "## Yaw study on one test scan", "",
         "The scan is phase-aligned before voxelization (its canonical azimuth is turned onto "
-        f"the {yaw_angles_deg(from_dict(ProjectionConfig, s['config']['projection']))[0]:g} deg "
+        f"the {s['yaw_grid_deg']:g} deg "
         "encoder grid), so every turn, on or off the grid, should be an exact "
         "symmetry of the pose; measured here against the exactly rotated pose.", "",
         "| yaw deg | pose change m | pose change deg | residual median m | p90 m | "

@@ -171,7 +171,7 @@ def test_train_passes_the_voxel_grid_to_the_preprocessing(paths, monkeypatch):
                                                     "--azimuth-bins", "672"))
     assert result.exit_code == 0, result.output
     assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.3, 672)
-    CliRunner().invoke(cli.app, train_args(paths))
+    assert CliRunner().invoke(cli.app, train_args(paths)).exit_code == 0
     assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.2, 1024)
 
 
@@ -197,3 +197,9 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert_refused(runner.invoke(cli.app, ["demo", "--azimuth-bins", "100"]),
                    "expected a multiple of phase_bins=16, got 100")
+    # The help states the demo's grid, so it must follow DEMO_PROJECTION.
+    output = runner.invoke(cli.app, ["demo", "--help"]).output
+    help_text = " ".join(output.replace("│", " ").split())
+    grid = demo.DEMO_PROJECTION
+    assert f"the demo's {grid.voxel_size:g};" in help_text
+    assert f"the demo's {grid.azimuth_bins};" in help_text

@@ -49,7 +49,10 @@ def test_each_target_can_fail():
 def test_the_yaw_study_turns_by_one_stride_of_the_demos_grid():
     from leader.config import ProjectionConfig
     from leader.demo import yaw_angles_deg
+    from leader.preprocess import PreprocessConfig
 
-    assert yaw_angles_deg(ProjectionConfig()) == (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
-    step = yaw_angles_deg(ProjectionConfig(voxel_size=0.3, azimuth_bins=672))[0]
-    assert step * 672 / 360 == 16  # one stride of the encoder, in azimuth bins
+    paper = PreprocessConfig()
+    assert yaw_angles_deg(paper) == (5.625, 90.0, 180.0, 1.0, 2.8125, 33.3)
+    coarse = PreprocessConfig(projection=ProjectionConfig(voxel_size=0.3, azimuth_bins=672))
+    step = yaw_angles_deg(coarse)[0]
+    assert abs(step * 672 / 360 - 16) < 1e-12  # one stride of the encoder, in azimuth bins
