@@ -4,6 +4,7 @@ test and a profile of the training step.
     python benchmarks/bench_learning.py ladder  --root DIR [--rungs 1,8,0] [--steps 400]
     python benchmarks/bench_learning.py lrrange --root DIR [--steps 200]
     python benchmarks/bench_learning.py profile --root DIR
+    python benchmarks/bench_learning.py headfit --root DIR --checkpoint RUN/model.pt [--copies 3]
 
 ``DIR`` is a dataset written by ``leader synth`` (e.g. ``--preset nclt-tiny``). Every rung of
 the ladder trains the demo recipe (``leader.demo.DemoConfig``, on its voxel grid unless
@@ -11,6 +12,13 @@ the ladder trains the demo recipe (``leader.demo.DemoConfig``, on its voxel grid
 scans and reports, every ``--every`` steps, the median scene-coordinate error of all encoder
 output voxels and of the reliable half (eq. selection) on those scans and on the test run, in
 eval mode, against steps and against training seconds (evaluation time excluded).
+
+``headfit`` asks where a trained model's error lives: it freezes the encoder of a checkpoint
+(e.g. the demo's), buffers its stride-16 features of the training scans (and of ``--copies``
+moved copies of each) once, and refits only the regressor on them for ``--epochs`` epochs
+(Adam, cosine from ``--lr``, TRR, batches of 8 scans), printing the scene-coordinate errors
+on the training and test scans before and during the refit. A head that closes the gap means
+an under-fitted head; one that does not means the encoder's features.
 """
 
 from __future__ import annotations
@@ -146,9 +154,77 @@ def profile(args, cfg: DemoConfig) -> None:
     print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15))
 
 
+def head_fit(args, cfg: DemoConfig) -> None:
+    """Refit the regressor of ``--checkpoint`` on its frozen encoder's buffered features."""
+    import copy
+
+    from leader.checkpoint import load_checkpoint
+    from leader.data.augment import AugmentConfig
+    from leader.loss import get_loss
+
+    ck = load_checkpoint(args.checkpoint)
+    model, spec = ck.build_model(), load_spec("synthetic-nclt")
+    augment = AugmentConfig(copies=args.copies, full_yaw=False)
+    train_s, test_s = (prepare_samples(split_frames(spec, args.root, split), spec, ck.preprocess,
+                                       ck.scene_center, 16, args.cache, progress=False,
+                                       augment=aug)
+                       for split, aug in (("train", augment), ("test", AugmentConfig())))
+    feats = [_encoder_features(model, part) for part in (train_s, test_s)]
+    targets = [[torch.from_numpy(s.targets_k3) for s in part] for part in (train_s, test_s)]
+    head, scale = copy.deepcopy(model.regressor), model.config.coordinate_scale
+    loss_fn = get_loss("trr").fn
+    steps = args.epochs * math.ceil(len(train_s) / 8)
+    opt = torch.optim.Adam(head.parameters(), lr=args.lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda i: 0.5 + 0.5 * math.cos(math.pi * i / steps))
+    gen = torch.Generator().manual_seed(0)
+    print(f"{len(train_s)} training samples, {len(test_s)} test scans")
+    print("| epoch | train median m | train reliable m | test median m | test reliable m |")
+    print("| ---: | ---: | ---: | ---: | ---: |")
+    for epoch in range(args.epochs + 1):
+        if epoch % max(1, args.epochs // 4) == 0:
+            row = [_head_errors(head, f, t, scale) for f, t in zip(feats, targets, strict=True)]
+            print(f"| {epoch} | {row[0][0]:.3f} | {row[0][1]:.3f} | {row[1][0]:.3f} | "
+                  f"{row[1][1]:.3f} |", flush=True)
+        order = torch.randperm(len(train_s), generator=gen).tolist()
+        for i in range(0, len(order) if epoch < args.epochs else 0, 8):
+            idx = order[i:i + 8]
+            out_n4 = head(torch.cat([feats[0][j] for j in idx]))
+            batch_n = torch.cat([torch.full((feats[0][j].shape[0],), k) for k, j in enumerate(idx)])
+            loss = loss_fn(out_n4[:, :3] * scale, torch.cat([targets[0][j] for j in idx]),
+                           out_n4[:, 3], batch_n, len(idx)).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+
+
+def _encoder_features(model, samples: list) -> list[torch.Tensor]:
+    """The frozen (eval-mode) encoder's stride-16 features of each sample, rows as its targets."""
+    with torch.inference_mode():
+        return [model.encoder(model.make_input([torch.from_numpy(s.coords_m3)],
+                                               [torch.from_numpy(s.features_m3)])).feats.clone()
+                for s in samples]
+
+
+def _head_errors(head, feats: list, targets: list, scale: float) -> tuple[float, float]:
+    """Median over scans of the median error, all voxels and the reliable half."""
+    from leader.loss import raw_errors
+    from leader.pose import select_reliable
+
+    med, rel = [], []
+    with torch.inference_mode():
+        for f_mc, gt_m3 in zip(feats, targets, strict=True):
+            out_m4 = head(f_mc)
+            err_m = raw_errors(out_m4[:, :3] * scale, gt_m3).numpy()
+            med.append(np.median(err_m))
+            rel.append(np.median(err_m[select_reliable(out_m4[:, 3].numpy(), 0.5, 50)]))
+    return float(np.median(med)), float(np.median(rel))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=["ladder", "lrrange", "profile"])
+    ap.add_argument("what", choices=["ladder", "lrrange", "profile", "headfit"])
     ap.add_argument("--root", type=Path, required=True)
     ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--rungs", default="1,8,0", help="training scans per rung (0: all)")
@@ -156,13 +232,20 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=50)
     ap.add_argument("--lr-min", type=float, default=1e-5)
     ap.add_argument("--lr-max", type=float, default=1e-1)
+    ap.add_argument("--checkpoint", type=Path, help="headfit: the trained model")
+    ap.add_argument("--copies", type=int, default=0, help="headfit: moved copies per scan")
+    ap.add_argument("--epochs", type=int, default=200, help="headfit: epochs of the refit")
+    ap.add_argument("--lr", type=float, default=1e-3, help="headfit: peak learning rate")
     ap.add_argument("--paper-grid", action="store_true",
                     help="the paper's 0.2 m / 1,024-bin grid instead of the demo's")
     args = ap.parse_args()
     args.rungs = [int(v) for v in args.rungs.split(",")]
     args.cache = args.cache or args.root / ".bench_cache"
     cfg = DemoConfig(projection=ProjectionConfig()) if args.paper_grid else DemoConfig()
-    {"ladder": ladder, "lrrange": lr_range, "profile": profile}[args.what](args, cfg)
+    if args.what == "headfit" and args.checkpoint is None:
+        ap.error("headfit needs --checkpoint")
+    {"ladder": ladder, "lrrange": lr_range, "profile": profile,
+     "headfit": head_fit}[args.what](args, cfg)
 
 
 if __name__ == "__main__":
