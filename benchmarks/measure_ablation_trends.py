@@ -7,6 +7,10 @@ Runs the quick ablation setting of the test (the stretch of tests/test_convergen
 training seed: trains Spatial Transformation + TRR, Cartesian + TRR and Spatial Transformation
 + mean Euclidean loss (reusing finished runs in DIR/seed<N>), and prints the numbers the test
 compares, one JSON line per seed.
+
+``--losses-only`` trains only the two Spatial Transformation models and prints the 2 x 2 of
+Table 3's TRR rows: each loss's model with the reliable half (TRR at test) and with every point
+(``--steps N`` trains N steps instead of the quick setting's 300).
 """
 
 from __future__ import annotations
@@ -31,17 +35,27 @@ def main() -> None:
     parser.add_argument("--root", type=Path, required=True, help="nclt-tiny, seed 0")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=[20, 21, 22])
+    parser.add_argument("--steps", type=int, default=QUICK.train_steps)
+    parser.add_argument("--losses-only", action="store_true",
+                        help="only ST + TRR and ST + mean loss, each with half / all points")
     args = parser.parse_args()
     spec = load_spec("synthetic-nclt")
     for seed in args.seeds:
-        setting = replace(QUICK, train_sequence=TRAIN_RUN, first=FIRST,
+        setting = replace(QUICK, train_sequence=TRAIN_RUN, first=FIRST, train_steps=args.steps,
                           train=replace(QUICK.train, seed=seed))
         t0 = time.perf_counter()
         ctx = AblationContext(select_data(spec, args.root, setting), setting,
                               args.out / f"seed{seed}", progress=True)
-        trends = measure_trends(ctx)
-        print(json.dumps({"seed": seed, "seconds": time.perf_counter() - t0,
-                          **trends.as_dict()}), flush=True)
+        numbers = loss_rows(ctx) if args.losses_only else measure_trends(ctx).as_dict()
+        print(json.dumps({"seed": seed, "steps": args.steps,
+                          "seconds": time.perf_counter() - t0, **numbers}), flush=True)
+
+
+def loss_rows(ctx: AblationContext) -> dict[str, float]:
+    """Mean position error (m) of ST + TRR and ST + mean loss, reliable half and all points."""
+    return {f"{variant}_select{ratio:g}_m":
+            ctx.evaluate(variant, "none", ratio).metrics.mean_translation_m
+            for variant in ("st-trr", "st-mean") for ratio in (0.5, 1.0)}
 
 
 if __name__ == "__main__":
