@@ -24,8 +24,9 @@ from leader.io import atomic_write_text
 from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig
 
-DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=70)  # see DemoConfig.train and .projection
+DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train and .augment
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
+DEMO_AUGMENT = AugmentConfig(copies=1)  # see DemoConfig.augment
 
 
 def yaw_angles_deg(preprocess: PreprocessConfig) -> tuple[float, ...]:
@@ -44,7 +45,8 @@ class DemoConfig:
     # stretch keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m median against
     # 1.18 / 1.76 m on the seed-0 world) but take ~930 s on the paper's grid; 70 epochs on the
     # coarser grid below fit in 15 minutes. 80 were a wash over the three demo worlds (average
-    # median 0.924 against 0.921 m), so the demo keeps 70 and its time margin.
+    # median 0.924 against 0.921 m). 35 epochs over twice the samples (one moved copy per scan,
+    # below) are the same 2,590 steps.
     train: TrainConfig = DEMO_RECIPE
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
@@ -53,11 +55,12 @@ class DemoConfig:
     # and the selected-half residual by ~40 % (BENCHMARKS.md). The paper's grid:
     # ``leader demo --voxel-size 0.2 --azimuth-bins 1024 --epochs 50``.
     projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
-    # Moved copies of the training scans make a fitted network generalise to frames driven
-    # beside the training drive (the convergence test: 1.15 m -> 0.55 m), but at this budget
-    # they cost more passes over each recorded scan than they buy (1.33 m against 0.93 m
-    # median with 3 copies and 15 epochs): off in the demo, ``leader train --augment-copies``.
-    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    # One moved copy of each training scan (sensor moved ~0.5 m, turned): the encoder's features
+    # are what fail on frames driven 0.5-2 m beside the training drives (a refitted head does
+    # not help, BENCHMARKS.md), and one copy at an equal step count cut the median error on all
+    # four runs measured (worlds 0-2: 1.09 -> 0.90, 1.08 -> 1.03, 1.30 -> 0.98, 0.62 -> 0.49 m).
+    # Three copies cost more passes over each recorded scan than they bought.
+    augment: AugmentConfig = field(default_factory=lambda: DEMO_AUGMENT)
     center_mode: str = "mean"
     every_test: int = 1
     # Encoder passes per scan at test time, turned by 0, 1/K, .. of the 5.625 deg stride and
