@@ -57,8 +57,8 @@ class DemoConfig:
     projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
     # One moved copy of each training scan (sensor moved ~0.5 m, turned): the encoder's features
     # are what fail on frames driven 0.5-2 m beside the training drives (a refitted head does
-    # not help, BENCHMARKS.md), and one copy at an equal step count cut the median error on all
-    # four runs measured (worlds 0-2: 1.09 -> 0.90, 1.08 -> 1.03, 1.30 -> 0.98, 0.62 -> 0.49 m).
+    # not help, BENCHMARKS.md), and one copy at an equal step count cut the average median
+    # error over two training seeds on worlds 0-2 from 0.93 to 0.84 m (better on 4 of 6 runs).
     # Three copies cost more passes over each recorded scan than they bought.
     augment: AugmentConfig = field(default_factory=lambda: DEMO_AUGMENT)
     center_mode: str = "mean"
