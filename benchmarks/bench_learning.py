@@ -39,7 +39,8 @@ from leader.data.learning import prepare_samples, preprocess_config_for, scene_c
 from leader.data.sequence import split_frames
 from leader.data.specs import load_spec
 from leader.demo import DemoConfig
-from leader.eval.scene import scene_errors
+from leader.eval.scene import median_errors, scene_errors
+from leader.train.schedule import make_schedule
 from leader.train.step import batch_loss
 from leader.train.trainer import train
 
@@ -175,17 +176,17 @@ def head_fit(args, cfg: DemoConfig) -> None:
     loss_fn = get_loss("trr").fn
     steps = args.epochs * math.ceil(len(train_s) / 8)
     opt = torch.optim.Adam(head.parameters(), lr=args.lr)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda i: 0.5 + 0.5 * math.cos(math.pi * i / steps))
+    sched = make_schedule("cosine", opt, gamma=1.0, total_steps=steps, warmup_steps=0,
+                          final_ratio=0.0).scheduler
     gen = torch.Generator().manual_seed(0)
     print(f"{len(train_s)} training samples, {len(test_s)} test scans")
     print("| epoch | train median m | train reliable m | test median m | test reliable m |")
     print("| ---: | ---: | ---: | ---: | ---: |")
     for epoch in range(args.epochs + 1):
         if epoch % max(1, args.epochs // 4) == 0:
-            row = [_head_errors(head, f, t, scale) for f, t in zip(feats, targets, strict=True)]
-            print(f"| {epoch} | {row[0][0]:.3f} | {row[0][1]:.3f} | {row[1][0]:.3f} | "
-                  f"{row[1][1]:.3f} |", flush=True)
+            tr, te = (_head_errors(head, f, t, scale) for f, t in zip(feats, targets, strict=True))
+            print(f"| {epoch} | {tr.median_m:.3f} | {tr.reliable_median_m:.3f} | "
+                  f"{te.median_m:.3f} | {te.reliable_median_m:.3f} |", flush=True)
         order = torch.randperm(len(train_s), generator=gen).tolist()
         for i in range(0, len(order) if epoch < args.epochs else 0, 8):
             idx = order[i:i + 8]
@@ -207,19 +208,17 @@ def _encoder_features(model, samples: list) -> list[torch.Tensor]:
                 for s in samples]
 
 
-def _head_errors(head, feats: list, targets: list, scale: float) -> tuple[float, float]:
-    """Median over scans of the median error, all voxels and the reliable half."""
+def _head_errors(head, feats: list, targets: list, scale: float):
+    """Scene-coordinate errors of the head on buffered features (as ``scene_errors``)."""
     from leader.loss import raw_errors
-    from leader.pose import select_reliable
 
-    med, rel = [], []
+    errors, scores = [], []
     with torch.inference_mode():
         for f_mc, gt_m3 in zip(feats, targets, strict=True):
             out_m4 = head(f_mc)
-            err_m = raw_errors(out_m4[:, :3] * scale, gt_m3).numpy()
-            med.append(np.median(err_m))
-            rel.append(np.median(err_m[select_reliable(out_m4[:, 3].numpy(), 0.5, 50)]))
-    return float(np.median(med)), float(np.median(rel))
+            errors.append(raw_errors(out_m4[:, :3] * scale, gt_m3).numpy())
+            scores.append(out_m4[:, 3].numpy())  # TRR: the reliability score is u itself
+    return median_errors(errors, scores)
 
 
 def main() -> None:

@@ -31,15 +31,22 @@ def scene_errors(model: LeaderNet, samples: Sequence[TrainingSample], loss: str 
     was_training = model.training
     model.eval()
     reliability = get_loss(loss).reliability
-    medians, reliable = [], []
+    errors, scores = [], []
     with torch.inference_mode():
         for s in samples:
             out = model(model.make_input([torch.from_numpy(s.coords_m3)],
                                          [torch.from_numpy(s.features_m3)]))
             gt = torch.from_numpy(s.targets_k3).to(out.xyz_m3)
-            err = raw_errors(out.xyz_m3, gt).float().cpu().numpy()
-            u = reliability(out.u_m).float().cpu().numpy()
-            medians.append(np.median(err))
-            reliable.append(np.median(err[select_reliable(u, select_ratio, min_points)]))
+            errors.append(raw_errors(out.xyz_m3, gt).float().cpu().numpy())
+            scores.append(reliability(out.u_m).float().cpu().numpy())
     model.train(was_training)
-    return SceneErrors(float(np.median(medians)), float(np.median(reliable)), len(samples))
+    return median_errors(errors, scores, select_ratio, min_points)
+
+
+def median_errors(errors: Sequence[np.ndarray], scores: Sequence[np.ndarray],
+                  select_ratio: float = 0.5, min_points: int = 50) -> SceneErrors:
+    """The medians of :class:`SceneErrors` from each scan's errors and reliability scores."""
+    medians = [np.median(err) for err in errors]
+    reliable = [np.median(err[select_reliable(u, select_ratio, min_points)])
+                for err, u in zip(errors, scores, strict=True)]
+    return SceneErrors(float(np.median(medians)), float(np.median(reliable)), len(medians))
