@@ -205,12 +205,14 @@ def train_command(
     stream: Annotated[bool, typer.Option(
         help="Stream the preprocessing cache with DataLoader workers (memory flat in the "
              "dataset size) instead of holding every scan.")] = False,
-    workers: Annotated[int, typer.Option(help="DataLoader workers (--stream).", min=0)] = 2,
+    workers: Annotated[int, typer.Option(
+        help="DataLoader workers (--stream, --fresh-copies).", min=0)] = 2,
     cache_workers: Annotated[int, typer.Option(
         help="Processes that write the preprocessing cache.", min=1)] = 1,
     compress: Annotated[bool, typer.Option(help="Zip-compress the cache files.")] = False,
     fresh_copies: Annotated[float, typer.Option(
-        help="--stream: chance a scan is a new moved copy drawn in the workers each epoch.",
+        help="Chance a scan is replaced by a new moved copy each epoch, drawn by the "
+             "DataLoader workers.",
         min=0.0, max=1.0)] = 0.0,
     val_split: Annotated[str, typer.Option(
         help="Split validated after every epoch: train | test | '' for none.",
@@ -339,6 +341,9 @@ def demo(
     azimuth_bins: Annotated[int | None, typer.Option(
         help="Azimuth bins, a multiple of 16 (default: the demo's 672; the paper's 1024).",
         callback=lambda v: v if v is None else _azimuth_bins(v), show_default=False)] = None,
+    fresh_copies: Annotated[float | None, typer.Option(
+        help="Chance a training scan is replaced by a new moved copy each epoch (default: "
+             "the demo's).", min=0.0, max=1.0, show_default=False)] = None,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
@@ -350,7 +355,8 @@ def demo(
     projection = replace(grid, voxel_size=voxel_size or grid.voxel_size,
                          azimuth_bins=azimuth_bins or grid.azimuth_bins)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
-                  train=replace(base.train, epochs=epochs or base.train.epochs))
+                  train=replace(base.train, epochs=epochs or base.train.epochs),
+                  fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies)
     summary = run_demo(out, cfg)
     console.print(f"report: {out / 'report.md'} ({summary['seconds']['total']:.0f} s)")
     Console().print((out / "report.md").read_text())

@@ -27,6 +27,7 @@ from leader.train import CPU_RECIPE, TrainConfig
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train and .augment
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 DEMO_AUGMENT = AugmentConfig(copies=1)  # see DemoConfig.augment
+DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
 
 
 def yaw_angles_deg(preprocess: PreprocessConfig) -> tuple[float, ...]:
@@ -61,6 +62,9 @@ class DemoConfig:
     # error over two training seeds on worlds 0-2 from 0.93 to 0.84 m (better on 4 of 6 runs).
     # Three copies cost more passes over each recorded scan than they bought.
     augment: AugmentConfig = field(default_factory=lambda: DEMO_AUGMENT)
+    # Chance that a training sample is replaced, in an epoch, by a moved copy drawn for that
+    # epoch (DataConfig.fresh_copy_prob), preprocessed by one DataLoader worker beside the step.
+    fresh_copies: float = DEMO_FRESH_COPIES
     center_mode: str = "mean"
     every_test: int = 1
     # Encoder passes per scan at test time, turned by 0, 1/K, .. of the 5.625 deg stride and
@@ -92,6 +96,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     """Run every step into ``out_dir`` (each resumes from what is already there)."""
     from leader.data.learning import preprocess_config_for
     from leader.data.sequence import split_frames
+    from leader.data.stream import LoaderConfig
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
     from leader.eval.yaw import yaw_study
     from leader.relocalizer import InferenceConfig, Relocalizer
@@ -103,10 +108,12 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     sequences = _generate(cfg, root)
     spec = load_spec("synthetic-nclt")
     t1 = time.perf_counter()
-    data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment)
+    data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
+                      fresh_copy_prob=cfg.fresh_copies)
     preprocess = preprocess_config_for(spec, projection=cfg.projection)
+    # one worker: the training step already uses both cores of the machine the demo targets
     result = train_on_dataset(spec, root, out / "train", cfg.train, data, preprocess,
-                              progress=progress)
+                              progress=progress, loader=LoaderConfig(workers=1))
     t2 = time.perf_counter()
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
                                  EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes),

@@ -189,11 +189,12 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
     assert runner.invoke(cli.app, ["demo", "--out", str(tmp_path)]).exit_code == 0
     assert seen[-1] == demo.DemoConfig()
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--epochs", "3",
-                                     "--voxel-size", "0.2", "--azimuth-bins", "1024"])
+                                     "--voxel-size", "0.2", "--azimuth-bins", "1024",
+                                     "--fresh-copies", "0.25"])
     assert result.exit_code == 0, result.output
     cfg = seen[-1]
-    assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins) == (
-        3, 0.2, 1024)
+    assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins,
+            cfg.fresh_copies) == (3, 0.2, 1024, 0.25)
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert_refused(runner.invoke(cli.app, ["demo", "--azimuth-bins", "100"]),
                    "expected a multiple of phase_bins=16, got 100")

@@ -14,7 +14,7 @@ from leader.data.augment import AugmentConfig
 from leader.data.cache import build_cache
 from leader.data.learning import prepare_samples
 from leader.data.sequence import Frame
-from leader.data.stream import CachedSamples, FreshCopies, LoaderConfig
+from leader.data.stream import CachedSamples, FreshCopies, FreshSamples, LoaderConfig
 from leader.geometry.se3 import make_pose, rot_z
 from leader.preprocess import PreprocessConfig
 from leader.train import TrainConfig, train
@@ -94,3 +94,26 @@ def test_fresh_copies_change_per_epoch_and_reproduce(frames, tmp_path):
     assert not np.array_equal(e0.features_m3[:50], e1.features_m3[:50])
     never = CachedSamples(cache, dataclasses.replace(fresh, probability=0.0))
     np.testing.assert_array_equal(never[(1, 5)][0].coords_m3, cache.load(1).coords_m3)
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+def test_fresh_copies_in_memory_train_as_streamed(frames, tmp_path, workers):
+    """Held samples keep their maps; the fresh ones come from the workers (or this process)
+    and the run equals the streamed one with the same draws, bit for bit."""
+    cache = build_cache(frames, NpySpec(), PRE, CENTER, 16, tmp_path / "cache", AUG,
+                        progress=False)
+    fresh = FreshCopies(tuple(frames), NpySpec(), PRE, CENTER, 16, AUG, probability=0.5)
+    drawn = [fresh.chosen(*fresh.slot(i), e) for e in range(2) for i in range(len(cache))]
+    assert any(drawn) and not all(drawn)  # both kinds occur in these two epochs
+    memory = FreshSamples([cache.load(i) for i in range(len(cache))], fresh)
+    config = TrainConfig(preset="tiny", epochs=2, batch_size=4, lr=3e-3,
+                         coordinate_scale=10.0, seed=2)
+    loader = TrainExtras(loader=LoaderConfig(workers=workers))
+    a = train(config, memory, PRE, CENTER, tmp_path / "memory", progress=False, extras=loader)
+    b = train(config, CachedSamples(cache, fresh), PRE, CENTER, tmp_path / "stream",
+              progress=False, extras=TrainExtras(loader=LoaderConfig(workers=2)))
+    held = train(config, memory.samples, PRE, CENTER, tmp_path / "held", progress=False)
+    assert a.losses == b.losses and a.losses != held.losses
+    for (k, x), y in zip(a.model.state_dict().items(), b.model.state_dict().values(),
+                         strict=True):
+        assert torch.equal(x, y), k

@@ -53,8 +53,16 @@ def scene_center(poses_n44: F64, max_range: float, mode: str = "public") -> F64:
 
 
 def output_coords(coords_m3: NDArray[np.int64], stride: int) -> NDArray[np.int64]:
-    """Voxel coordinates at ``stride``, sorted as the sparse engine orders them."""
-    return np.unique(np.floor_divide(coords_m3, stride) * stride, axis=0)
+    """Voxel coordinates at ``stride``, sorted as the sparse engine orders them (rows in
+    lexicographic order, as ``np.unique(..., axis=0)``, via one integer key per row: ~6x
+    faster, which matters for moved copies drawn every epoch)."""
+    c_m3 = np.floor_divide(coords_m3, stride) * stride
+    if len(c_m3) == 0:
+        return c_m3.reshape(0, 3)
+    low_3, span_3 = c_m3.min(axis=0), np.ptp(c_m3, axis=0) + 1
+    key_m = ((c_m3[:, 0] - low_3[0]) * span_3[1] + c_m3[:, 1] - low_3[1]) * span_3[2] \
+        + c_m3[:, 2] - low_3[2]
+    return c_m3[np.unique(key_m, return_index=True)[1]]
 
 
 def prepare_sample(points_xyzi_n4: NDArray, pose_44: F64, preprocess: PreprocessConfig,

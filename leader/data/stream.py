@@ -53,12 +53,24 @@ class FreshCopies:
         if not 0 <= self.probability <= 1:
             raise ConfigError(f"fresh_copy_prob: expected in [0, 1], got {self.probability}")
 
+    def slot(self, i: int) -> tuple[int, int]:
+        """(frame, copy) of sample ``i`` in training order (every frame's copies together)."""
+        return divmod(i, 1 + self.augment.copies)
+
+    def chosen(self, frame: int, copy: int, epoch: int) -> bool:
+        """Whether sample (frame, copy) is replaced by a fresh copy in ``epoch``."""
+        if self.probability == 0:
+            return False
+        rng = np.random.default_rng([self.augment.seed, epoch, frame, copy, 1])
+        return bool(rng.random() < self.probability)
+
     def draw(self, frame: int, copy: int, epoch: int) -> TrainingSample | None:
         """A fresh copy of cached sample (frame, copy) in ``epoch``, or None for the cache."""
+        return self.make(frame, copy, epoch) if self.chosen(frame, copy, epoch) else None
+
+    def make(self, frame: int, copy: int, epoch: int) -> TrainingSample:
+        """The fresh copy that replaces sample (frame, copy) in ``epoch``."""
         f = self.frames[frame]
-        rng = np.random.default_rng([self.augment.seed, epoch, frame, copy, 1])
-        if self.probability == 0 or rng.random() >= self.probability:
-            return None
         scan = self.spec.read_scan(f.path)
         xyzi = np.column_stack([scan.points, scan.intensity])
         draw_id = 1 + self.augment.copies + epoch * (1 + self.augment.copies) + copy
@@ -103,6 +115,57 @@ class CachedSamples(Dataset):
         sample = None if self.fresh is None else self.fresh.draw(entry.frame, entry.copy, epoch)
         sample = sample or self.cache.load(i)
         return sample, None if self.spaces is None else self.spaces(sample.coords_m3)
+
+
+@dataclass(frozen=True)
+class FreshSamples(Sequence):
+    """Samples held in memory, of which ``fresh`` replaces a share by new moved copies per epoch.
+
+    The held samples keep their neighbour maps across epochs; only the replacements are
+    preprocessed, by DataLoader workers ahead of the step (:class:`FreshDraws`).
+    """
+
+    samples: Sequence[TrainingSample]
+    fresh: FreshCopies
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i):
+        return self.samples[i]
+
+
+class FreshDraws(Dataset):
+    """Fresh moved copies keyed by ``(frame, copy, epoch)``, each with its coordinate space."""
+
+    def __init__(self, fresh: FreshCopies, spaces: SpaceBuilder | None) -> None:
+        self.fresh, self.spaces = fresh, spaces
+
+    def __len__(self) -> int:
+        return len(self.fresh.frames) * (1 + self.fresh.augment.copies)
+
+    def __getitem__(self, key: tuple[int, int, int]
+                    ) -> tuple[TrainingSample, CoordinateSpace | None]:
+        sample = self.fresh.make(*key)
+        return sample, None if self.spaces is None else self.spaces(sample.coords_m3)
+
+
+class FreshKeys:
+    """Batch sampler of a :class:`FreshDraws` loader: the fresh keys of each coming batch."""
+
+    def __init__(self) -> None:
+        self.batches: list[list[tuple[int, int, int]]] = []
+
+    def __iter__(self):
+        return iter(self.batches)
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+
+def as_list(items: list) -> list:
+    """Collate function that keeps a batch as its list of items."""
+    return items
 
 
 @dataclass(frozen=True)

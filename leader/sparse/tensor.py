@@ -102,9 +102,11 @@ class CoordinateSpace:
         return stride in self._levels
 
     def warm(self, keys: Sequence[tuple]) -> CoordinateSpace:
-        """Build the maps named by ``keys`` (from :meth:`BatchedSpace.map_keys`) now."""
+        """Build the maps named by ``keys`` (from :meth:`BatchedSpace.map_keys`) now, with the
+        groupings that a batch's :meth:`KernelMap.concat` shifts (else built by the step)."""
         for kind, *args in keys:
-            getattr(self, f"{kind}_map")(*args)
+            kmap = getattr(self, f"{kind}_map")(*args)
+            kmap.by_output, kmap.by_input  # noqa: B018 (cached properties, built here)
         return self
 
     def conv_map(self, s_in: int, s_out: int, kernel: int, dilation: int, cyclic: bool

@@ -11,10 +11,20 @@ from typing import Protocol
 
 import numpy as np
 import torch
+from torch.utils.data import DataLoader
 
 from leader.data.batch import ScanBatch, batch_samples
 from leader.data.learning import TrainingSample
-from leader.data.stream import CachedSamples, LoaderConfig, SpaceBuilder, make_loader
+from leader.data.stream import (
+    CachedSamples,
+    FreshCopies,
+    FreshDraws,
+    FreshKeys,
+    LoaderConfig,
+    SpaceBuilder,
+    as_list,
+    make_loader,
+)
 from leader.model import LeaderNet
 from leader.sparse import BatchedSpace, CoordinateSpace, SparseTensor
 from leader.train.sampler import DistributedBatchSampler, epoch_batches, rank_share
@@ -44,13 +54,48 @@ class ScanSpaces:
         return space
 
 
+class FreshFeed:
+    """The fresh moved copies of coming in-memory batches, preprocessed by DataLoader workers."""
+
+    def __init__(self, fresh: FreshCopies, model: LeaderNet, sample: TrainingSample,
+                 loader: LoaderConfig) -> None:
+        self.fresh, self.model, self.keys = fresh, model, FreshKeys()
+        workers, spaces = loader.workers, None
+        if model.device.type == "cpu" and loader.worker_maps and workers:
+            net = model.config
+            spaces = SpaceBuilder(net.projection.azimuth_bins, net.encoder.cyclic,
+                                  record_map_keys(model, sample))
+        self.loader = DataLoader(FreshDraws(fresh, spaces), batch_sampler=self.keys,
+                                 num_workers=workers, collate_fn=as_list,
+                                 persistent_workers=workers > 0,
+                                 prefetch_factor=loader.prefetch if workers else None)
+
+    def epoch(self, shares: list[np.ndarray], epoch: int
+              ) -> Iterator[dict[int, tuple[TrainingSample, CoordinateSpace]]]:
+        """Per share of ``epoch``: its fresh samples (with spaces) by sample index."""
+        chosen = [[int(i) for i in idx if self.fresh.chosen(*self.fresh.slot(int(i)), epoch)]
+                  for idx in shares]
+        self.keys.batches = [[(*self.fresh.slot(i), epoch) for i in c] for c in chosen if c]
+        drawn = iter(self.loader) if self.keys.batches else iter(())
+        for c in chosen:
+            items = next(drawn) if c else []
+            yield {i: (s, space if space is not None else
+                       self.model.scan_space(torch.from_numpy(s.coords_m3)))
+                   for i, (s, space) in zip(c, items, strict=True)}
+
+
 class MemorySource:
-    """Samples held in a list; spaces (and their maps) kept across epochs when ``keep``."""
+    """Samples held in a list; spaces (and their maps) kept across epochs when ``keep``.
+
+    With a :class:`FreshFeed`, the samples it draws in an epoch replace the held ones there.
+    """
 
     def __init__(self, samples: Sequence[TrainingSample], model: LeaderNet, keep: bool,
-                 batch_size: int, seed: int, rank: int = 0, world: int = 1) -> None:
+                 batch_size: int, seed: int, rank: int = 0, world: int = 1,
+                 fresh: FreshFeed | None = None) -> None:
         self.samples, self.spaces = samples, ScanSpaces(model, samples, keep)
         self.batch_size, self.seed, self.rank, self.world = batch_size, seed, rank, world
+        self.fresh = fresh
 
     def global_batches(self, epoch: int) -> list[np.ndarray]:
         return epoch_batches(len(self.samples), self.batch_size, self.seed, epoch, self.world)
@@ -59,10 +104,13 @@ class MemorySource:
         return self.samples[i].name or f"sample {i}"
 
     def batches(self, epoch: int, start: int) -> Iterator[ScanBatch]:
-        for batch in self.global_batches(epoch)[start:]:
-            idx = rank_share(batch, self.rank, self.world)
-            yield batch_samples([self.samples[i] for i in idx], [self.spaces[i] for i in idx],
-                               [self.name(i) for i in idx])
+        shares = [rank_share(b, self.rank, self.world) for b in self.global_batches(epoch)[start:]]
+        fresh = self.fresh.epoch(shares, epoch) if self.fresh else None
+        for idx in shares:
+            drawn = next(fresh) if fresh else {}
+            pairs = [drawn.get(int(i)) or (self.samples[i], self.spaces[i]) for i in idx]
+            names = [s.name or self.name(i) for i, (s, _) in zip(idx, pairs, strict=True)]
+            yield batch_samples([s for s, _ in pairs], [space for _, space in pairs], names)
 
 
 class StreamSource:

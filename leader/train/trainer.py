@@ -30,7 +30,7 @@ from leader.checkpoint import save_checkpoint
 from leader.config import to_dict
 from leader.data.batch import ScanBatch
 from leader.data.learning import TrainingSample
-from leader.data.stream import CachedSamples, LoaderConfig
+from leader.data.stream import CachedSamples, FreshSamples, LoaderConfig
 from leader.errors import ConfigError
 from leader.io import atomic_path, atomic_write_text
 from leader.loss import get_loss
@@ -44,7 +44,7 @@ from leader.train.metrics import MetricsLog
 from leader.train.precision import check_precision, weight_dtype
 from leader.train.resume import check_resume
 from leader.train.schedule import SCHEDULES, Schedule, make_schedule
-from leader.train.sources import BatchSource, MemorySource, ScanSpaces, StreamSource
+from leader.train.sources import BatchSource, FreshFeed, MemorySource, ScanSpaces, StreamSource
 from leader.train.step import batch_loss
 from leader.train.validate import validate
 
@@ -240,8 +240,12 @@ def _source(samples: Samples, model: LeaderNet, config: TrainConfig, ctx: DistCo
     if isinstance(samples, CachedSamples):
         return StreamSource(samples, model, loader, config.batch_size, config.seed, ctx.rank,
                             ctx.world)
+    fresh = None
+    if isinstance(samples, FreshSamples):
+        fresh = FreshFeed(samples.fresh, model, samples[0], loader)
+        samples = samples.samples
     return MemorySource(samples, model, config.reuse_maps, config.batch_size, config.seed,
-                        ctx.rank, ctx.world)
+                        ctx.rank, ctx.world, fresh)
 
 
 def _parallel(model: LeaderNet, ctx: DistContext) -> torch.nn.Module:

@@ -14,7 +14,7 @@ from leader.data.cache import build_cache
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import split_frames
 from leader.data.specs import DatasetSpec
-from leader.data.stream import CachedSamples, FreshCopies, LoaderConfig
+from leader.data.stream import CachedSamples, FreshCopies, FreshSamples, LoaderConfig
 from leader.errors import ConfigError
 from leader.io import atomic_write_text
 from leader.model import make_config
@@ -35,16 +35,15 @@ class DataConfig:
     stream: bool = False  # read the cache with DataLoader workers instead of holding it
     cache_workers: int = 1  # processes that write the preprocessing cache
     compress: bool = False  # zip-compress the cache files
-    fresh_copy_prob: float = 0.0  # stream: chance a scan is a new moved copy (drawn per epoch)
+    fresh_copy_prob: float = 0.0  # chance a sample is replaced by a new moved copy, per epoch
     val_split: str = ""  # split validated after every epoch ("" none, "test", ...)
     val_every: int = 10  # every n-th frame of it
 
     def __post_init__(self) -> None:
         if self.every < 1 or self.val_every < 1 or self.cache_workers < 1:
             raise ConfigError("every, val_every and cache_workers must be >= 1")
-        if self.fresh_copy_prob and not self.stream:
-            raise ConfigError("fresh_copy_prob: moved copies are drawn by the stream's workers; "
-                              "set stream")
+        if not 0 <= self.fresh_copy_prob <= 1:
+            raise ConfigError(f"fresh_copy_prob: expected in [0, 1], got {self.fresh_copy_prob}")
 
 
 # Fields of run_config.json a resumed run may change: how data are fed, not which.
@@ -93,11 +92,12 @@ def _samples(frames, spec, pre, center, stride, out: Path, data: DataConfig, pro
         build_cache(frames, spec, pre, center, stride, out / "cache", data.augment,
                     data.cache_workers, data.compress, progress)
     ctx.barrier()
-    if not data.stream:
-        return prepare_samples(frames, spec, pre, center, stride, out / "cache", progress,
-                               data.augment)
-    cache = build_cache(frames, spec, pre, center, stride, out / "cache", data.augment,
-                        progress=False)
     fresh = (FreshCopies(tuple(frames), spec, pre, center, stride, data.augment,
                          data.fresh_copy_prob) if data.fresh_copy_prob else None)
+    if not data.stream:
+        samples = prepare_samples(frames, spec, pre, center, stride, out / "cache", progress,
+                                  data.augment)
+        return samples if fresh is None else FreshSamples(samples, fresh)
+    cache = build_cache(frames, spec, pre, center, stride, out / "cache", data.augment,
+                        progress=False)
     return CachedSamples(cache, fresh)
