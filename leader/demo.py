@@ -64,6 +64,9 @@ class DemoConfig:
     augment: AugmentConfig = field(default_factory=lambda: DEMO_AUGMENT)
     # Chance that a training sample is replaced, in an epoch, by a moved copy drawn for that
     # epoch (DataConfig.fresh_copy_prob), preprocessed by one DataLoader worker beside the step.
+    # 0.5 lowered the mean error by 10 % and the residual by 15 % over five runs on worlds 0-2,
+    # the median by 3 %. But on 2 cores it makes training 1.9-2.7x longer (BENCHMARKS.md), so
+    # it is off by default.
     fresh_copies: float = DEMO_FRESH_COPIES
     center_mode: str = "mean"
     every_test: int = 1
