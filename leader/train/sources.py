@@ -60,11 +60,8 @@ class FreshFeed:
     def __init__(self, fresh: FreshCopies, model: LeaderNet, sample: TrainingSample,
                  loader: LoaderConfig) -> None:
         self.fresh, self.model, self.keys = fresh, model, FreshKeys()
-        workers, spaces = loader.workers, None
-        if model.device.type == "cpu" and loader.worker_maps and workers:
-            net = model.config
-            spaces = SpaceBuilder(net.projection.azimuth_bins, net.encoder.cyclic,
-                                  record_map_keys(model, sample))
+        workers = loader.workers
+        spaces = worker_spaces(model, sample, loader) if workers else None
         self.loader = DataLoader(FreshDraws(fresh, spaces), batch_sampler=self.keys,
                                  num_workers=workers, collate_fn=as_list,
                                  persistent_workers=workers > 0,
@@ -120,10 +117,8 @@ class StreamSource:
                  batch_size: int, seed: int, rank: int = 0, world: int = 1) -> None:
         self.dataset, self.model = dataset, model
         self.sampler = DistributedBatchSampler(len(dataset), batch_size, seed, rank, world)
-        if model.device.type == "cpu" and loader.worker_maps and dataset.spaces is None:
-            net = model.config
-            dataset.spaces = SpaceBuilder(net.projection.azimuth_bins, net.encoder.cyclic,
-                                          record_map_keys(model, dataset.cache.load(0)))
+        if dataset.spaces is None:
+            dataset.spaces = worker_spaces(model, dataset.cache.load(0), loader)
         self.loader = make_loader(dataset, self.sampler, loader, model.device)
 
     def global_batches(self, epoch: int) -> list[np.ndarray]:
@@ -139,6 +134,17 @@ class StreamSource:
             if batch.spaces is None:
                 batch.spaces = [self.model.scan_space(c) for c in batch.coords]
             yield batch
+
+
+def worker_spaces(model: LeaderNet, sample: TrainingSample, loader: LoaderConfig
+                  ) -> SpaceBuilder | None:
+    """What builds each scan's maps in the loader's workers (CPU only: CUDA builds them on
+    the card in the training process), or None."""
+    if model.device.type != "cpu" or not loader.worker_maps:
+        return None
+    net = model.config
+    return SpaceBuilder(net.projection.azimuth_bins, net.encoder.cyclic,
+                        record_map_keys(model, sample))
 
 
 def record_map_keys(model: LeaderNet, sample: TrainingSample) -> tuple[tuple, ...]:
