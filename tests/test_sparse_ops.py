@@ -282,6 +282,8 @@ def test_kernel_map_concat_equals_the_scans_maps_shifted(kernel, stride):
         fresh = Grouping.of(index, batch.offset_index, batch.volume, rows)
         shifted = getattr(batch, name)
         assert torch.equal(shifted.crow, fresh.crow) and torch.equal(shifted.col, fresh.col)
+        # MKL's sparse products take int32 indices (int64 ones are converted on every call).
+        assert shifted.crow.dtype == shifted.col.dtype == torch.int32
 
 
 def test_batched_space_rejects_multi_scan_members():

@@ -37,17 +37,29 @@ def kernel_offsets(kernel_size: int, device: torch.device | str = "cpu") -> torc
                         device=device)
 
 
+def index_dtype(count: int) -> torch.dtype:
+    """int32 for CSR indices up to ``count`` where they fit, else int64."""
+    return torch.int32 if count < 2**31 else torch.int64
+
+
 @dataclass(frozen=True)
 class Grouping:
     """The stored pairs grouped by the rows of one side: CSR ``(crow, col)``.
 
     ``col[crow[r]:crow[r + 1]]`` are the positions (into ``in_index`` / ``out_index``) of the
-    pairs of row ``r``, in the order of their kernel offsets.
+    pairs of row ``r``, in the order of their kernel offsets. Both are int32 while the pairs
+    fit (MKL's sparse products take int32 indices: int64 ones are converted on every call).
     """
 
     crow: torch.Tensor
     col: torch.Tensor
     rows: int
+
+    def __post_init__(self) -> None:
+        want = index_dtype(self.col.shape[0])
+        if self.crow.dtype != want or self.col.dtype != want:
+            object.__setattr__(self, "crow", self.crow.to(want))
+            object.__setattr__(self, "col", self.col.to(want))
 
     def matrix(self, dtype: torch.dtype) -> torch.Tensor:
         """The 0/1 matrix (rows, pairs) that sums the pair rows of each row."""
@@ -108,10 +120,14 @@ class KernelMap:
         return self.in_index[lo:hi], self.out_index[lo:hi]
 
     @cached_property
+    def counts(self) -> list[int]:
+        """Stored pairs per offset (0 for an identity offset)."""
+        return [hi - lo for lo, hi in itertools.pairwise(self.ptr)]
+
+    @cached_property
     def offset_index(self) -> torch.Tensor:
         """Kernel offset of every stored pair."""
-        counts = torch.tensor([self.ptr[k + 1] - self.ptr[k] for k in range(self.volume)],
-                              device=self.in_index.device)
+        counts = torch.tensor(self.counts, device=self.in_index.device)
         return torch.repeat_interleave(torch.arange(self.volume, device=counts.device), counts)
 
     @cached_property
@@ -145,40 +161,43 @@ class KernelMap:
     def concat(cls, maps: Sequence[KernelMap]) -> KernelMap:
         """The map of a batch whose inputs and outputs are those of ``maps`` one after another.
 
-        Pairs stay grouped by offset; the groupings are shifted, not rebuilt, so a batch of
-        scans whose maps were built once reuses them in every epoch.
+        Pairs stay grouped by offset: per offset, the pairs of scan 0, then of scan 1, ... The
+        groupings are shifted, not rebuilt, so a batch of scans whose maps were built once
+        reuses them in every epoch. Every array is moved by one gather over all the pairs.
         """
         first = maps[0]
         if any(m.identity != first.identity for m in maps):
             raise SparseError("kernel map concat: maps of different kernels")
+        device = first.in_index.device
         in_off = list(itertools.accumulate([m.n_in for m in maps], initial=0))
         out_off = list(itertools.accumulate([m.n_out for m in maps], initial=0))
-        ins, outs, counts = [], [], []
-        for k in range(first.volume):
-            for b, m in enumerate(maps):
-                lo, hi = m.ptr[k], m.ptr[k + 1]
-                ins.append(m.in_index[lo:hi] + in_off[b])
-                outs.append(m.out_index[lo:hi] + out_off[b])
-            counts.append(sum(m.ptr[k + 1] - m.ptr[k] for m in maps))
-        ptr = [0, *itertools.accumulate(counts)]
-        batch = cls(torch.cat(ins), torch.cat(outs), ptr, first.identity, in_off[-1],
-                    out_off[-1])
-        # Position shift per (scan, offset) from a scan's pair order to the batch's.
-        before = torch.zeros(first.volume, dtype=torch.int64)
-        shifts = []
-        for m in maps:
-            own = torch.tensor(m.ptr[:-1], dtype=torch.int64)
-            shifts.append(torch.tensor(ptr[:-1], dtype=torch.int64) + before - own)
-            before = before + torch.tensor(m.ptr[1:], dtype=torch.int64) - own
-        device = first.in_index.device
+        base = list(itertools.accumulate([m.num_pairs for m in maps], initial=0))
+        # Runs of pairs per (scan, offset): where each starts with the scans laid end to end
+        # (scan-major, the source) and in the batch (offset-major, the destination).
+        counts_bk = torch.tensor([m.counts for m in maps], dtype=torch.int64)
+        ptr = [0, *itertools.accumulate(counts_bk.sum(0).tolist())]
+        src_bk = torch.tensor([[base[b] + lo for lo in m.ptr[:-1]] for b, m in enumerate(maps)])
+        dst_bk = torch.tensor(ptr[:-1])[None, :] + counts_bk.cumsum(0) - counts_bk
+        shift_bk, counts_bk = (dst_bk - src_bk).to(device), counts_bk.to(device)
+        total = ptr[-1]
+        # Source position of every batch pair (runs in offset-major order), and the reverse.
+        gather_p = torch.arange(total, device=device) + torch.repeat_interleave(
+            -shift_bk.t().reshape(-1), counts_bk.t().reshape(-1), output_size=total)
+        place_p = torch.arange(total, device=device) + torch.repeat_interleave(
+            shift_bk.reshape(-1), counts_bk.reshape(-1), output_size=total)
+        ins = torch.cat([m.in_index + in_off[b] for b, m in enumerate(maps)])
+        outs = torch.cat([m.out_index + out_off[b] for b, m in enumerate(maps)])
+        batch = cls(ins.index_select(0, gather_p), outs.index_select(0, gather_p), ptr,
+                    first.identity, in_off[-1], out_off[-1])
+        # A grouping lists pair positions: the scans' lists, moved to the batch's positions.
+        dtype = index_dtype(total)
+        place_p = place_p.to(dtype)
         for name, rows in (("by_output", out_off), ("by_input", in_off)):
             parts = [getattr(m, name) for m in maps]
-            cols = [g.col + s.to(device)[m.offset_index[g.col]]
-                    for g, s, m in zip(parts, shifts, maps, strict=True)]
-            nnz = list(itertools.accumulate([g.col.shape[0] for g in parts], initial=0))
-            crow = torch.cat([g.crow[:-1] + nnz[b] for b, g in enumerate(parts)] +
-                             [torch.tensor([nnz[-1]], device=device)])
-            batch.__dict__[name] = Grouping(crow, torch.cat(cols), rows[-1])
+            cols = torch.cat([g.col.to(dtype) + base[b] for b, g in enumerate(parts)])
+            crow = torch.cat([g.crow[:-1].to(dtype) + base[b] for b, g in enumerate(parts)] +
+                             [torch.tensor([total], dtype=dtype, device=device)])
+            batch.__dict__[name] = Grouping(crow, place_p.index_select(0, cols), rows[-1])
         return batch
 
 

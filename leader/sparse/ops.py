@@ -41,13 +41,15 @@ def _pair_products(rows_pc: torch.Tensor, weight_kcd: torch.Tensor, kmap: Kernel
 def _add_sums(acc_mc: torch.Tensor, grouping, rows_pc: torch.Tensor) -> torch.Tensor:
     """``acc + M rows`` with M the 0/1 matrix summing the pair rows of each row of ``acc``.
 
-    MKL has no bf16 sparse product: on CPU a bf16 sum runs in float32 (cuSPARSE has one).
+    ``acc`` is a temporary of the caller and is overwritten (in place: an out-of-place addmm
+    copies it first). MKL has no bf16 sparse product: on CPU a bf16 sum runs in float32
+    (cuSPARSE has one).
     """
     if rows_pc.dtype == torch.bfloat16 and rows_pc.device.type == "cpu":
         with torch.autocast("cpu", enabled=False):
-            out = torch.addmm(acc_mc.float(), grouping.matrix(torch.float32), rows_pc.float())
+            out = acc_mc.float().addmm_(grouping.matrix(torch.float32), rows_pc.float())
         return out.to(torch.bfloat16)
-    return torch.addmm(acc_mc, grouping.matrix(rows_pc.dtype), rows_pc)
+    return acc_mc.addmm_(grouping.matrix(rows_pc.dtype), rows_pc)
 
 
 def _compiled(x: torch.Tensor) -> torch.Tensor:
