@@ -197,8 +197,12 @@ def train_command(
         help="Azimuth bins L_x (paper: 1024), a multiple of the 16-bin phase step.",
         callback=_azimuth_bins)] = 1024,
     augment_copies: Annotated[int, typer.Option(
-        help="Copies of each scan from a sensor turned by a random yaw and moved ~0.5 m.",
-        min=0)] = 0,
+        help="Copies of each scan from a sensor turned by a random yaw and moved a little "
+             "(--augment-xy-sigma, --augment-z-sigma).", min=0)] = 0,
+    augment_xy_sigma: Annotated[float, typer.Option(  # defaults: AugmentConfig's
+        help="Std of a copy's horizontal sensor offset, m.", min=0.0)] = 0.5,
+    augment_z_sigma: Annotated[float, typer.Option(
+        help="Std of a copy's sensor height offset, m.", min=0.0)] = 0.1,
     device: DeviceOpt = "cpu",
     precision: Annotated[Precision, typer.Option(
         help="fp32 | bf16 (autocast, for CUDA) | fp64.")] = Precision.fp32,
@@ -245,7 +249,8 @@ def train_command(
     pre = preprocess_config_for(spec, rectifier=rectifier.value, projection=ProjectionConfig(
         voxel_size=voxel_size, azimuth_bins=azimuth_bins))
     data = DataConfig(every=every, center_mode=center.value,
-                      augment=AugmentConfig(copies=augment_copies), stream=stream,
+                      augment=AugmentConfig(copies=augment_copies, xy_sigma_m=augment_xy_sigma,
+                                            z_sigma_m=augment_z_sigma), stream=stream,
                       cache_workers=cache_workers, compress=compress,
                       fresh_copy_prob=fresh_copies, val_split=val_split, val_every=val_every)
     with distributed_session(device) as ctx:

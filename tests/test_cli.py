@@ -175,6 +175,30 @@ def test_train_passes_the_voxel_grid_to_the_preprocessing(paths, monkeypatch):
     assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.2, 1024)
 
 
+def test_train_passes_the_augmentation_offsets(paths, monkeypatch):
+    import leader.train.workflow as workflow
+
+    seen = {}
+
+    def capture(spec, root, out, config, data, pre, **kwargs):
+        seen["augment"] = data.augment
+        raise SystemExit(0)
+
+    monkeypatch.setattr(workflow, "train_on_dataset", capture)
+    result = CliRunner().invoke(cli.app, train_args(paths, "--augment-copies", "2",
+                                                    "--augment-xy-sigma", "1.0",
+                                                    "--augment-z-sigma", "0.2"))
+    assert result.exit_code == 0, result.output
+    a = seen["augment"]
+    assert (a.copies, a.xy_sigma_m, a.z_sigma_m) == (2, 1.0, 0.2)
+    assert CliRunner().invoke(cli.app, train_args(paths)).exit_code == 0
+    from leader.data.augment import AugmentConfig
+
+    assert seen["augment"] == AugmentConfig()  # the CLI's literal defaults are the config's
+    bad = CliRunner().invoke(cli.app, train_args(paths, "--augment-xy-sigma", "-1"))
+    assert bad.exit_code == 2 and "augment-xy-sigma" in bad.output
+
+
 def test_demo_options_reach_its_config(tmp_path, monkeypatch):
     import leader.demo as demo
 
