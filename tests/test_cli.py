@@ -157,44 +157,37 @@ def test_checkpoint_with_wrong_weight_shapes_is_one_clear_error(tmp_path):
     assert "Traceback" not in proc.stderr + proc.stdout
 
 
-def test_train_passes_the_voxel_grid_to_the_preprocessing(paths, monkeypatch):
+def _train_configs(paths, monkeypatch, *extra: str) -> dict:
+    """The (data, pre) configurations ``leader train`` hands to the workflow for ``extra``."""
     import leader.train.workflow as workflow
 
     seen = {}
 
     def capture(spec, root, out, config, data, pre, **kwargs):
-        seen["projection"] = pre.projection
+        seen.update(data=data, pre=pre)
         raise SystemExit(0)
 
     monkeypatch.setattr(workflow, "train_on_dataset", capture)
-    result = CliRunner().invoke(cli.app, train_args(paths, "--voxel-size", "0.3",
-                                                    "--azimuth-bins", "672"))
+    result = CliRunner().invoke(cli.app, train_args(paths, *extra))
     assert result.exit_code == 0, result.output
-    assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.3, 672)
-    assert CliRunner().invoke(cli.app, train_args(paths)).exit_code == 0
-    assert (seen["projection"].voxel_size, seen["projection"].azimuth_bins) == (0.2, 1024)
+    return seen
+
+
+def test_train_passes_the_voxel_grid_to_the_preprocessing(paths, monkeypatch):
+    p = _train_configs(paths, monkeypatch, "--voxel-size", "0.3", "--azimuth-bins", "672")
+    assert (p["pre"].projection.voxel_size, p["pre"].projection.azimuth_bins) == (0.3, 672)
+    p = _train_configs(paths, monkeypatch)
+    assert (p["pre"].projection.voxel_size, p["pre"].projection.azimuth_bins) == (0.2, 1024)
 
 
 def test_train_passes_the_augmentation_offsets(paths, monkeypatch):
-    import leader.train.workflow as workflow
-
-    seen = {}
-
-    def capture(spec, root, out, config, data, pre, **kwargs):
-        seen["augment"] = data.augment
-        raise SystemExit(0)
-
-    monkeypatch.setattr(workflow, "train_on_dataset", capture)
-    result = CliRunner().invoke(cli.app, train_args(paths, "--augment-copies", "2",
-                                                    "--augment-xy-sigma", "1.0",
-                                                    "--augment-z-sigma", "0.2"))
-    assert result.exit_code == 0, result.output
-    a = seen["augment"]
-    assert (a.copies, a.xy_sigma_m, a.z_sigma_m) == (2, 1.0, 0.2)
-    assert CliRunner().invoke(cli.app, train_args(paths)).exit_code == 0
     from leader.data.augment import AugmentConfig
 
-    assert seen["augment"] == AugmentConfig()  # the CLI's literal defaults are the config's
+    a = _train_configs(paths, monkeypatch, "--augment-copies", "2", "--augment-xy-sigma",
+                       "1.0", "--augment-z-sigma", "0.2")["data"].augment
+    assert (a.copies, a.xy_sigma_m, a.z_sigma_m) == (2, 1.0, 0.2)
+    # The CLI's literal defaults are the config's.
+    assert _train_configs(paths, monkeypatch)["data"].augment == AugmentConfig()
     bad = CliRunner().invoke(cli.app, train_args(paths, "--augment-xy-sigma", "-1"))
     assert bad.exit_code == 2 and "augment-xy-sigma" in bad.output
 
