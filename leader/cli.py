@@ -349,6 +349,9 @@ def demo(
     fresh_copies: Annotated[float | None, typer.Option(
         help="Chance a training scan is replaced by a new moved copy each epoch (default: "
              "the demo's).", min=0.0, max=1.0, show_default=False)] = None,
+    augment_xy_sigma: Annotated[float | None, typer.Option(
+        help="Std of the horizontal sensor move of each moved copy, m (default: the demo's "
+             "1; AugmentConfig's is 0.5).", min=0.0, show_default=False)] = None,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
@@ -359,9 +362,12 @@ def demo(
     grid = base.projection
     projection = replace(grid, voxel_size=voxel_size or grid.voxel_size,
                          azimuth_bins=azimuth_bins or grid.azimuth_bins)
+    augment = base.augment if augment_xy_sigma is None else replace(
+        base.augment, xy_sigma_m=augment_xy_sigma)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
                   train=replace(base.train, epochs=epochs or base.train.epochs),
-                  fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies)
+                  fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
+                  augment=augment)
     summary = run_demo(out, cfg)
     console.print(f"report: {out / 'report.md'} ({summary['seconds']['total']:.0f} s)")
     Console().print((out / "report.md").read_text())

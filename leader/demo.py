@@ -26,7 +26,7 @@ from leader.train import CPU_RECIPE, TrainConfig
 
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train and .augment
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
-DEMO_AUGMENT = AugmentConfig(copies=1)  # see DemoConfig.augment
+DEMO_AUGMENT = AugmentConfig(copies=1, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
 
 
@@ -60,7 +60,12 @@ class DemoConfig:
     # are what fail on frames driven 0.5-2 m beside the training drives (a refitted head does
     # not help, BENCHMARKS.md), and one copy at an equal step count cut the average median
     # error over two training seeds on worlds 0-2 from 0.93 to 0.84 m (better on 4 of 6 runs).
-    # Three copies cost more passes over each recorded scan than they bought.
+    # Three copies cost more passes over each recorded scan than they bought. The copies move
+    # N(0, 1 m) horizontally, not AugmentConfig's 0.5 m: the test drives pass 0.5-2.5 m beside
+    # the training drives and the relocalized poses lean towards the training scans. Over nine
+    # runs on worlds 0-2 (training seeds 20 and 21, and the demo itself) the wider copies cut
+    # the average median from 0.89 to 0.81 m, the mean from 1.01 to 0.92 m and the residual
+    # from 2.58 to 2.40 m, each better on 7 of 9 runs (BENCHMARKS.md).
     augment: AugmentConfig = field(default_factory=lambda: DEMO_AUGMENT)
     # Chance that a training sample is replaced, in an epoch, by a moved copy drawn for that
     # epoch (DataConfig.fresh_copy_prob), preprocessed by one DataLoader worker beside the step.

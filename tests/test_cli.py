@@ -3,6 +3,7 @@ exit status, never a traceback or a silent success."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -207,11 +208,12 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
     assert seen[-1] == demo.DemoConfig()
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--epochs", "3",
                                      "--voxel-size", "0.2", "--azimuth-bins", "1024",
-                                     "--fresh-copies", "0.25"])
+                                     "--fresh-copies", "0.25", "--augment-xy-sigma", "0.5"])
     assert result.exit_code == 0, result.output
     cfg = seen[-1]
     assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins,
             cfg.fresh_copies) == (3, 0.2, 1024, 0.25)
+    assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert_refused(runner.invoke(cli.app, ["demo", "--azimuth-bins", "100"]),
                    "expected a multiple of phase_bins=16, got 100")
@@ -221,3 +223,4 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
     grid = demo.DEMO_PROJECTION
     assert f"the demo's {grid.voxel_size:g};" in help_text
     assert f"the demo's {grid.azimuth_bins};" in help_text
+    assert f"the demo's {demo.DEMO_AUGMENT.xy_sigma_m:g};" in help_text
