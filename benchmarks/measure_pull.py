@@ -17,6 +17,7 @@ import itertools
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from leader.data.sequence import split_frames
 from leader.data.specs import load_spec
@@ -28,8 +29,8 @@ def pull_components(true_n2: np.ndarray, pred_n2: np.ndarray, train_m2: np.ndarr
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(|o|, pull, error across o) per frame; o from each true position to its nearest
     training position."""
-    d_nm = np.linalg.norm(true_n2[:, None, :] - train_m2[None, :, :], axis=2)
-    offset_n2 = train_m2[d_nm.argmin(axis=1)] - true_n2
+    _, nearest_n = cKDTree(train_m2).query(true_n2)  # a tree: NCLT has ~10^5 training scans
+    offset_n2 = train_m2[nearest_n] - true_n2
     dist_n = np.linalg.norm(offset_n2, axis=1)
     unit_n2 = offset_n2 / np.maximum(dist_n, 1e-12)[:, None]
     err_n2 = pred_n2 - true_n2
@@ -48,7 +49,13 @@ def main() -> None:
     train_m2 = np.array([f.pose_44[:2, 3] for f in split_frames(spec, args.root, "train")])
     truth = {(f.sequence, f.timestamp): f.pose_44[:2, 3]
              for f in split_frames(spec, args.root, "test")}
-    rows = list(csv.DictReader(args.errors.open()))
+    with args.errors.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    missing = [r["sequence"] + "/" + r["timestamp"] for r in rows
+               if (r["sequence"], int(r["timestamp"])) not in truth]
+    if missing:
+        raise SystemExit(f"{args.errors}: {len(missing)} rows (sequence/timestamp), e.g. "
+                         f"{missing[0]}, are not test frames of {args.root}")
     true_n2 = np.array([truth[(r["sequence"], int(r["timestamp"]))] for r in rows])
     pred_n2 = np.array([[float(r["x"]), float(r["y"])] for r in rows])
     dist_n, pull_n, across_n = pull_components(true_n2, pred_n2, train_m2)
