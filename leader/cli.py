@@ -40,7 +40,7 @@ Preset = _choices("Preset", "full", "tiny")
 Loss = _choices("Loss", "trr", "mean", "matching")
 Schedule = _choices("Schedule", "step", "cosine")
 Center = _choices("Center", "public", "mean")
-Rectifier = _choices("Rectifier", "patchwork", "none")
+Rectifier = _choices("Rectifier", "patchwork", "height", "none")
 Solver = _choices("Solver", "sc2pcr", "ransac")
 Split = _choices("Split", "train", "test")
 Precision = _choices("Precision", "fp32", "bf16", "fp64")
@@ -190,7 +190,10 @@ def train_command(
     coordinate_scale: Annotated[float, typer.Option(help="Metres per network unit.",
                                                     callback=_positive)] = 1.0,
     center: Annotated[Center, typer.Option(help="Scene centre.")] = Center.public,
-    rectifier: Annotated[Rectifier, typer.Option(help="Ground rectifier.")] = Rectifier.patchwork,
+    rectifier: Annotated[Rectifier, typer.Option(
+        help="Ground rectifier: patchwork levels the scan and sets the ground's height (the "
+             "paper's), height only sets the height, none does neither.")
+    ] = Rectifier.patchwork,
     voxel_size: Annotated[float, typer.Option(
         help="Voxel size delta, m (paper: 0.2).", callback=_positive)] = 0.2,
     azimuth_bins: Annotated[int, typer.Option(

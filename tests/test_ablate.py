@@ -161,8 +161,9 @@ def test_stretch_selection_keeps_the_test_frames_along_it(tiny_dataset):
 
 def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
     spec, root = tiny_dataset
-    result = run_ablation(spec, root, tmp_path, TINY, ("table3", "s3"), progress=False)
-    t3, s3 = result.tables
+    result = run_ablation(spec, root, tmp_path, TINY, ("table3", "s3", "table5"),
+                          progress=False)
+    t3, s3, t5 = result.tables
     assert [r[0] for r in t3.rows] == [str(m) for m in range(1, 7)]
     assert [r[1:4] for r in t3.rows][:3] == [["✗", "✗", "✗"], ["✗", "✓", "✗"],
                                             ["✗", "✓", "✓"]]
@@ -172,8 +173,13 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
     assert all(not row["normal"]["time_ms"] <= 0 for row in t3.values)
     assert [r[0] for r in s3.rows] == ["0-25% (highest)", "25-50%", "50-75%",
                                        "75-100% (lowest)"]
+    # Table 5: the paper's pitch/roll row is evaluated unlevelled, beside the levelled one.
+    labels = {r[0]: v["ground_correction"] for r, v in zip(t5.rows, t5.values, strict=True)}
+    assert labels["Pitch/roll perturbation (+-10 deg), no ground correction"] is False
+    assert labels["Pitch/roll perturbation (+-10 deg), ground-levelled"] is True
+    assert (tmp_path / "evals" / "st-trr" / "pitch_roll_select0.5_unlevelled").is_dir()
     summary = json.loads((tmp_path / "ablation.json").read_text())
-    assert [t["key"] for t in summary["tables"]] == ["table3", "s3"]
+    assert [t["key"] for t in summary["tables"]] == ["table3", "s3", "table5"]
     assert "| Method | ST |" in (tmp_path / "tables" / "table3.md").read_text()
     figures = tmp_path / "evals" / "st-trr" / "none_select0.5"
     assert (figures / "scene_error_by_reliability.png").stat().st_size > 1000
@@ -184,6 +190,8 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
     assert json.dumps(again.tables[0].values) == json.dumps(t3.values)
     ctx = AblationContext(select_data(spec, root, TINY), TINY, tmp_path / "other")
     ctx.use_checkpoint("st-trr", tmp_path / "runs" / "st-trr" / "model.pt")
+    assert ctx.relocalizer("st-trr").preprocess.rectifier == "patchwork"  # as trained
+    assert ctx.relocalizer("st-trr", ground_correction=False).preprocess.rectifier == "height"
     with pytest.raises(ConfigError, match="not trained as variant st-mean"):
         ctx.use_checkpoint("st-mean", tmp_path / "runs" / "st-trr" / "model.pt")
     with pytest.raises(ConfigError, match="another run"):

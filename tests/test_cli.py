@@ -63,7 +63,7 @@ BAD_TRAIN = [
     (["--preset", "huge"], "'huge' is not one of 'full', 'tiny'"),
     (["--loss", "l2"], "'l2' is not one of 'trr', 'mean', 'matching'"),
     (["--schedule", "linear"], "'linear' is not one of 'step', 'cosine'"),
-    (["--rectifier", "ransac"], "'ransac' is not one of 'patchwork', 'none'"),
+    (["--rectifier", "ransac"], "'ransac' is not one of 'patchwork', 'height', 'none'"),
     (["--device", ABSENT_CUDA], "asked for, but"),
     (["--lr", "0"], "expected a finite number > 0"),
     (["--lr-gamma", "1.5"], "expected a number in (0, 1]"),

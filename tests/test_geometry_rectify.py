@@ -208,6 +208,24 @@ def test_plane_fit_fields() -> None:
     assert plane.tilt_deg == pytest.approx(_angle_deg(TILTS[0].T @ E_Z, E_Z), abs=0.5)
 
 
+def test_height_rectifier_keeps_the_tilt_and_moves_the_ground_height() -> None:
+    R_tilt = TILTS[0]
+    scan = synthetic_scan(0, R_tilt_33=R_tilt, sensor_height=1.8)
+    level = make_rectifier("patchwork")(scan.points_n3)
+    lift = make_rectifier("height")(scan.points_n3)
+    assert lift.ok and np.array_equal(lift.T_plane_44[:3, :3], np.eye(3))
+    assert lift.T_plane_44[2, 3] == level.T_plane_44[2, 3]  # the same plane, its height
+    np.testing.assert_array_equal(lift.points_rect_n3[:, :2], scan.points_n3[:, :2])
+    # The ground keeps its tilt: its fitted normal is still R_tilt^T e_z, not e_z.
+    ground = lift.points_rect_n3[scan.is_ground_n]
+    normal = np.linalg.svd(ground - ground.mean(0))[2][-1]
+    tilt = _angle_deg(R_tilt.T @ E_Z, E_Z)
+    assert tilt > 5 and _angle_deg(np.sign(normal[2]) * normal, R_tilt.T @ E_Z) < 0.5
+    # The lifted sensor is still its 1.8 m height from the tilted ground plane.
+    sensor_3 = lift.T_plane_44[:3, 3]
+    assert abs(normal @ (sensor_3 - ground.mean(0))) == pytest.approx(1.8, abs=0.05)
+
+
 def test_identity_rectifier() -> None:
     scan = synthetic_scan(1)
     rect = make_rectifier("none")(scan.points_n3)

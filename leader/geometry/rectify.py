@@ -225,17 +225,19 @@ def orient_upward(n_3: ArrayLike, d: float) -> tuple[F64, float]:
     return (-n_hat, -d_hat) if n_hat[2] < 0 else (n_hat, d_hat)
 
 
-def plane_to_transform(n_3: ArrayLike, d: float, ground_z: float = 0.0) -> F64:
+def plane_to_transform(n_3: ArrayLike, d: float, ground_z: float = 0.0, level: bool = True
+                       ) -> F64:
     """Eqs. rot_plane / trans_plane: T_plane with R n_hat = +z and t = (0, 0, d / |n| + ground_z).
 
     The normal is oriented upward first, so the rectified ground is z = ground_z (0 by default)
     and the sensor sits at (0, 0, d / |n| + ground_z) (see the module docstring for the
-    relation to eq. trans_plane).
+    relation to eq. trans_plane). Without ``level`` R is the identity: only the height moves.
     """
     if not (np.isfinite(d) and np.isfinite(ground_z)):
         raise GeometryError(f"d, ground_z: expected finite values, got {d}, {ground_z}")
     n_hat, h = orient_upward(n_3, d)
-    return make_pose(minimal_rotation(n_hat), (0.0, 0.0, h + float(ground_z)))
+    R_33 = minimal_rotation(n_hat) if level else np.eye(3)
+    return make_pose(R_33, (0.0, 0.0, h + float(ground_z)))
 
 
 @contextmanager
@@ -419,14 +421,17 @@ def _check_intensity(intensity_n: ArrayLike | None, n: int) -> F64 | None:
 
 
 def rectify(
-    points_n3: ArrayLike, config: RectifyConfig, intensity_n: ArrayLike | None = None
+    points_n3: ArrayLike, config: RectifyConfig, intensity_n: ArrayLike | None = None,
+    level: bool = True,
 ) -> Rectification:
-    """Eq. rectify: p' = R_plane p + t_plane; identity with ok=False when no plausible ground."""
+    """Eq. rectify: p' = R_plane p + t_plane; identity with ok=False when no plausible ground.
+
+    Without ``level`` the scan keeps its tilt (R_plane = I) and only its height moves."""
     pts_n3 = as_points(points_n3, "points_n3")
     plane = estimate_ground_plane(pts_n3, config, intensity_n)
     if not plane.ok:
         return Rectification(np.eye(4), pts_n3.copy(), False, plane.n_ground, plane.reason)
-    T_plane_44 = plane_to_transform(plane.normal_3, plane.d, config.ground_z)
+    T_plane_44 = plane_to_transform(plane.normal_3, plane.d, config.ground_z, level)
     return Rectification(T_plane_44, transform(T_plane_44, pts_n3), True, plane.n_ground)
 
 
@@ -449,6 +454,22 @@ class PatchworkRectifier:
 
 
 @dataclass(frozen=True)
+class HeightRectifier:
+    """The ground plane of :class:`PatchworkRectifier`, but only its height is corrected.
+
+    T_plane = (0, 0, h + ground_z), no levelling rotation: a tilted scan reaches the network
+    tilted, with its ground where training put it. Paper Table 5 tests the tolerance to pitch
+    and roll "without relying on ground point correction"; without the height as well (the
+    "none" rectifier) every height feature would move by the sensor height too.
+    """
+
+    config: RectifyConfig = field(default_factory=RectifyConfig)
+
+    def __call__(self, points_n3: ArrayLike, intensity_n: ArrayLike | None = None) -> Rectification:
+        return rectify(points_n3, self.config, intensity_n, level=False)
+
+
+@dataclass(frozen=True)
 class IdentityRectifier:
     """No rectification: T_plane = I, ok=True (to disable the step, e.g. in ablations)."""
 
@@ -461,12 +482,13 @@ class IdentityRectifier:
 
 RECTIFIERS: dict[str, Callable[[RectifyConfig], Rectifier]] = {
     "patchwork": PatchworkRectifier,
+    "height": HeightRectifier,
     "none": IdentityRectifier,
 }
 
 
 def make_rectifier(name: str, config: RectifyConfig | None = None) -> Rectifier:
-    """Rectifier registered under ``name`` ("patchwork" or "none")."""
+    """Rectifier registered under ``name`` ("patchwork", "height" or "none")."""
     if name not in RECTIFIERS:
         raise ConfigError(f"rectifier: expected one of {sorted(RECTIFIERS)}, got {name!r}")
     return RECTIFIERS[name](config if config is not None else RectifyConfig())

@@ -61,21 +61,27 @@ class AblationContext:
         check_checkpoint(path, self.data, self.setting, VARIANTS[variant])
         self._checkpoints[variant] = Path(path)
 
-    def relocalizer(self, variant: str, select_ratio: float = 0.5) -> Relocalizer:
+    def relocalizer(self, variant: str, select_ratio: float = 0.5,
+                    ground_correction: bool = True) -> Relocalizer:
+        """The variant's checkpoint; without ``ground_correction`` its scans are not levelled
+        at test (rectifier "height": the ground's height is still corrected, its tilt not)."""
         inference = InferenceConfig(select_ratio=select_ratio)
-        return Relocalizer.from_checkpoint(self.checkpoint(variant), inference=inference)
+        overrides = {} if ground_correction else {"rectifier": "height"}
+        return Relocalizer.from_checkpoint(self.checkpoint(variant), inference=inference,
+                                           **overrides)
 
     def evaluate(self, variant: str, perturbation: str | Perturbation = "none",
-                 select_ratio: float = 0.5) -> EvalRecord:
+                 select_ratio: float = 0.5, ground_correction: bool = True) -> EvalRecord:
         """Pose errors of ``variant`` on the test frames under ``perturbation``."""
         pert = get_perturbation(perturbation) if isinstance(perturbation, str) else perturbation
-        folder = self.out / "evals" / variant / f"{pert.name}_select{select_ratio:g}"
+        name = f"{pert.name}_select{select_ratio:g}" + ("" if ground_correction else "_unlevelled")
+        folder = self.out / "evals" / variant / name
         ckpt = self.checkpoint(variant)
         mtime = ckpt.stat().st_mtime_ns
         cached = _read_record(folder / RECORD_FILE, mtime)
         if cached is not None:
             return cached
-        reloc = self.relocalizer(variant, select_ratio)
+        reloc = self.relocalizer(variant, select_ratio, ground_correction)
         moved = FramePerturbation(pert, self.setting.seed)
         frames = [moved.frame(f) for f in self.data.test_frames]
         report = evaluate(reloc, self.data.spec, frames, folder, moved, self.progress)

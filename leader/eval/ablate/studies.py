@@ -67,18 +67,28 @@ def s4(ctx: AblationContext) -> Table:
     return t
 
 
-TABLE5_ROWS = ("none", "fov180", "dropout", "noise", "pitch_roll", "yaw180", "random_yaw")
+# (perturbation, ground correction at test, label suffix). The paper's pitch/roll row tests
+# the tolerance "without relying on ground point correction": its scans are not levelled at
+# test. The last two rows separate the two effects: what turning the correction off costs by
+# itself, and what levelling gives back.
+UNLEVELLED = ", no ground correction"
+TABLE5_ROWS = (("none", True, ""), ("fov180", True, ""), ("dropout", True, ""),
+               ("noise", True, ""), ("pitch_roll", False, UNLEVELLED), ("yaw180", True, ""),
+               ("random_yaw", True, ""), ("none", False, UNLEVELLED),
+               ("pitch_roll", True, ", ground-levelled"))
 
 
 def table5(ctx: AblationContext) -> Table:
     t = Table("table5", "Table 5: robustness to degraded scans (mean position, orientation "
               "error m, deg)", ["Test Condition", "Error (m, deg)"])
-    for name in TABLE5_ROWS:
-        r = ctx.evaluate("st-trr", name)
-        t.add([PERTURBATIONS[name].label, _cell(r)], _values(r, perturbation=name))
-    t.notes = ["LEADER (Spatial Transformation, TRR in training and at test). Pitch/roll are "
-               "applied to the raw scan, so the ground rectification of the preprocessing "
-               "sees (and levels) them."]
+    for name, levelled, suffix in TABLE5_ROWS:
+        r = ctx.evaluate("st-trr", name, ground_correction=levelled)
+        t.add([PERTURBATIONS[name].label + suffix, _cell(r)],
+              _values(r, perturbation=name, ground_correction=levelled))
+    t.notes = ["LEADER (Spatial Transformation, TRR in training and at test), trained on "
+               "ground-levelled scans. No ground correction: at test the scans are not "
+               "levelled (only the ground's height is corrected), so a pitch or roll reaches "
+               "the network; ground-levelled: the preprocessing's rectification levels it."]
     return t
 
 
