@@ -173,10 +173,13 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
     assert all(not row["normal"]["time_ms"] <= 0 for row in t3.values)
     assert [r[0] for r in s3.rows] == ["0-25% (highest)", "25-50%", "50-75%",
                                        "75-100% (lowest)"]
-    # Table 5: the paper's pitch/roll row is evaluated unlevelled, beside the levelled one.
-    labels = {r[0]: v["ground_correction"] for r, v in zip(t5.rows, t5.values, strict=True)}
-    assert labels["Pitch/roll perturbation (+-10 deg), no ground correction"] is False
-    assert labels["Pitch/roll perturbation (+-10 deg), ground-levelled"] is True
+    # Table 5: the paper's pitch/roll row is evaluated unlevelled, beside the levelled one;
+    # each row's record names the rectifier its scans went through.
+    rectifier = {r[0]: v["rectifier"] for r, v in zip(t5.rows, t5.values, strict=True)}
+    assert rectifier["Pitch/roll perturbation (+-10 deg), no ground correction"] == "height"
+    assert rectifier["Baseline, no ground correction"] == "height"
+    assert rectifier["Pitch/roll perturbation (+-10 deg), ground-levelled"] == "patchwork"
+    assert rectifier["Baseline"] == "patchwork"
     assert (tmp_path / "evals" / "st-trr" / "pitch_roll_select0.5_unlevelled").is_dir()
     summary = json.loads((tmp_path / "ablation.json").read_text())
     assert [t["key"] for t in summary["tables"]] == ["table3", "s3", "table5"]
@@ -191,7 +194,7 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
     ctx = AblationContext(select_data(spec, root, TINY), TINY, tmp_path / "other")
     ctx.use_checkpoint("st-trr", tmp_path / "runs" / "st-trr" / "model.pt")
     assert ctx.relocalizer("st-trr").preprocess.rectifier == "patchwork"  # as trained
-    assert ctx.relocalizer("st-trr", ground_correction=False).preprocess.rectifier == "height"
+    assert ctx.relocalizer("st-trr", level=False).preprocess.rectifier == "height"
     with pytest.raises(ConfigError, match="not trained as variant st-mean"):
         ctx.use_checkpoint("st-mean", tmp_path / "runs" / "st-trr" / "model.pt")
     with pytest.raises(ConfigError, match="another run"):

@@ -21,12 +21,14 @@ from leader.relocalizer import InferenceConfig, Relocalizer
 
 @dataclass(frozen=True)
 class EvalRecord:
-    """One evaluation of one variant: pose metrics, mean inference time and model size."""
+    """One evaluation of one variant: pose metrics, mean inference time, model size, and the
+    ground rectifier its scans went through at test."""
 
     metrics: PoseMetrics
     time_ms: float
     parameters: int
     checkpoint_mtime_ns: int
+    rectifier: str
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -34,7 +36,7 @@ class EvalRecord:
     @classmethod
     def from_dict(cls, d: dict) -> EvalRecord:
         return cls(PoseMetrics(**d["metrics"]), float(d["time_ms"]), int(d["parameters"]),
-                   int(d["checkpoint_mtime_ns"]))
+                   int(d["checkpoint_mtime_ns"]), str(d.get("rectifier", "")))
 
 
 RECORD_FILE = "ablation_record.json"
@@ -61,33 +63,34 @@ class AblationContext:
         check_checkpoint(path, self.data, self.setting, VARIANTS[variant])
         self._checkpoints[variant] = Path(path)
 
-    def relocalizer(self, variant: str, select_ratio: float = 0.5,
-                    ground_correction: bool = True) -> Relocalizer:
-        """The variant's checkpoint; without ``ground_correction`` its scans are not levelled
-        at test (rectifier "height": the ground's height is still corrected, its tilt not)."""
+    def relocalizer(self, variant: str, select_ratio: float = 0.5, level: bool = True
+                    ) -> Relocalizer:
+        """The variant's checkpoint; without ``level`` its scans are not levelled at test
+        (rectifier "height": the ground's height is still corrected, its tilt not)."""
         inference = InferenceConfig(select_ratio=select_ratio)
-        overrides = {} if ground_correction else {"rectifier": "height"}
+        overrides = {} if level else {"rectifier": "height"}
         return Relocalizer.from_checkpoint(self.checkpoint(variant), inference=inference,
                                            **overrides)
 
     def evaluate(self, variant: str, perturbation: str | Perturbation = "none",
-                 select_ratio: float = 0.5, ground_correction: bool = True) -> EvalRecord:
-        """Pose errors of ``variant`` on the test frames under ``perturbation``."""
+                 select_ratio: float = 0.5, level: bool = True) -> EvalRecord:
+        """Pose errors of ``variant`` on the test frames under ``perturbation`` (scans not
+        levelled at test without ``level``)."""
         pert = get_perturbation(perturbation) if isinstance(perturbation, str) else perturbation
-        name = f"{pert.name}_select{select_ratio:g}" + ("" if ground_correction else "_unlevelled")
+        name = f"{pert.name}_select{select_ratio:g}" + ("" if level else "_unlevelled")
         folder = self.out / "evals" / variant / name
         ckpt = self.checkpoint(variant)
         mtime = ckpt.stat().st_mtime_ns
         cached = _read_record(folder / RECORD_FILE, mtime)
         if cached is not None:
             return cached
-        reloc = self.relocalizer(variant, select_ratio, ground_correction)
+        reloc = self.relocalizer(variant, select_ratio, level)
         moved = FramePerturbation(pert, self.setting.seed)
         frames = [moved.frame(f) for f in self.data.test_frames]
         report = evaluate(reloc, self.data.spec, frames, folder, moved, self.progress)
         times = [r.time_ms for r in report.frames if np.isfinite(r.time_ms)]
         record = EvalRecord(report.overall, float(np.mean(times)) if times else float("nan"),
-                            reloc.model.num_parameters(), mtime)
+                            reloc.model.num_parameters(), mtime, reloc.preprocess.rectifier)
         atomic_write_text(folder / RECORD_FILE, json.dumps(record.as_dict(), indent=2))
         return record
 
@@ -103,4 +106,5 @@ def _read_record(path: Path, mtime: int) -> EvalRecord | None:
     if not path.is_file():
         return None
     record = EvalRecord.from_dict(json.loads(path.read_text()))
-    return record if record.checkpoint_mtime_ns == mtime else None
+    # A record from before the rectifier was recorded is evaluated again.
+    return record if record.checkpoint_mtime_ns == mtime and record.rectifier else None

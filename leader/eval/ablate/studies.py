@@ -25,7 +25,7 @@ def _cell(r: EvalRecord) -> str:
 
 def _values(r: EvalRecord, **extra) -> dict:
     return extra | {"metrics": r.metrics.as_dict(), "time_ms": r.time_ms,
-                    "parameters": r.parameters}
+                    "parameters": r.parameters, "rectifier": r.rectifier}
 
 
 # Table 3 rows: method, variant (grid + training loss), TRR at test.
@@ -67,7 +67,7 @@ def s4(ctx: AblationContext) -> Table:
     return t
 
 
-# (perturbation, ground correction at test, label suffix). The paper's pitch/roll row tests
+# (perturbation, levelled at test, label suffix). The paper's pitch/roll row tests
 # the tolerance "without relying on ground point correction": its scans are not levelled at
 # test. The last two rows separate the two effects: what turning the correction off costs by
 # itself, and what levelling gives back.
@@ -82,9 +82,8 @@ def table5(ctx: AblationContext) -> Table:
     t = Table("table5", "Table 5: robustness to degraded scans (mean position, orientation "
               "error m, deg)", ["Test Condition", "Error (m, deg)"])
     for name, levelled, suffix in TABLE5_ROWS:
-        r = ctx.evaluate("st-trr", name, ground_correction=levelled)
-        t.add([PERTURBATIONS[name].label + suffix, _cell(r)],
-              _values(r, perturbation=name, ground_correction=levelled))
+        r = ctx.evaluate("st-trr", name, level=levelled)
+        t.add([PERTURBATIONS[name].label + suffix, _cell(r)], _values(r, perturbation=name))
     t.notes = ["LEADER (Spatial Transformation, TRR in training and at test), trained on "
                "ground-levelled scans. No ground correction: at test the scans are not "
                "levelled (only the ground's height is corrected), so a pitch or roll reaches "
