@@ -10,7 +10,7 @@ compares, one JSON line per seed.
 
 ``--losses-only`` trains only the two Spatial Transformation models and prints the 2 x 2 of
 Table 3's TRR rows: each loss's model with the reliable half (TRR at test) and with every point
-(``--steps N`` trains N steps instead of the quick setting's 300).
+(``--steps N`` trains N steps instead of the quick setting's 192).
 """
 
 from __future__ import annotations

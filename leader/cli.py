@@ -306,7 +306,7 @@ def ablate_command(
         help="Study to run (repeatable): table3 | s4 | table5 | s1 | s3; default all.")
     ] = None,
     quick: Annotated[bool, typer.Option(
-        help="2-CPU setting: tiny network, 300 steps on a 16-frame stretch (+3 moved "
+        help="2-CPU setting: tiny network, 192 steps on a 16-frame stretch (+3 moved "
              "copies), the test frames along it.")] = False,
     train_sequence: Annotated[str, typer.Option(
         help="--quick: the sequence of the training stretch (default: the first).")] = "",

@@ -42,12 +42,12 @@ class DemoConfig:
     seed: int = 0
     # CPU_RECIPE with a higher peak lr: over the demo's 1,850 steps on the whole route, 6e-3
     # beat 3e-3 (median 1.18 / 1.68 m on the seed-0 world, 0.89 / 1.18 m on seed 1); 1e-2 did
-    # better once and went unstable once (BENCHMARKS.md). The 288-step runs on a 16-frame
-    # stretch keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m median against
-    # 1.18 / 1.76 m on the seed-0 world) but take ~930 s on the paper's grid; 70 epochs on the
-    # coarser grid below fit in 15 minutes. 80 were a wash over the three demo worlds (average
-    # median 0.924 against 0.921 m). 35 epochs over twice the samples (one moved copy per scan,
-    # below) are the same 2,590 steps.
+    # better once and went unstable once (BENCHMARKS.md). The short runs on a 16-frame stretch
+    # (tests, `ablate --quick`) keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m
+    # median against 1.18 / 1.76 m on the seed-0 world) but take ~930 s on the paper's grid; 70
+    # epochs on the coarser grid below fit in 15 minutes. 80 were a wash over the three demo
+    # worlds (average median 0.924 against 0.921 m). 35 epochs over twice the samples (one moved
+    # copy per scan, below) are the same 2,590 steps.
     train: TrainConfig = DEMO_RECIPE
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20

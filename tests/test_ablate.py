@@ -206,27 +206,27 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
 
 # --- the paper's trends on the quick setting (one slow test) ---
 
-# Measured with benchmarks/measure_ablation_trends.py on a fresh nclt-tiny seed-0 world (after
-# the firing-time sensor; copies keep the recorded heading, as in the paper's training), mean
+# Measured with benchmarks/measure_ablation_trends.py on a fresh nclt-tiny seed-0 world (the
+# quick setting's 192 steps; copies keep the recorded heading, as in the paper's training), mean
 # position error (m) on the 28 test frames along the stretch, training seeds 20 (the test's),
 # 21, 22 and 23 (BENCHMARKS.md, "Ablation"):
-#   ST + TRR normal 0.631 / 0.682 / 0.722 / 0.706, random yaw within 1.2 % of it on every seed;
-#   Cartesian + TRR random yaw 7.49 / 6.45 / 15.5 / 8.66 (9.6x-21.5x the ST error);
-#   ST + mean loss 0.750 / 0.598 / 0.751 / 0.770: TRR is better on three seeds (0.84x, 0.96x,
-#   0.92x) and worse on one (1.14x; 0.96x on average), so the test allows TRR up to
-#   MEAN_LOSS_SLACK above the mean loss (the seed spread);
-#   quartile scene errors 1.81, 1.57, 5.47, 8.28 / 1.58, 2.57, 4.20, 7.13 / 2.07, 1.86, 4.76,
-#   10.31 / 1.89, 1.96, 4.77, 9.59: the top two quartiles swap on seeds 20 and 22, so only
+#   ST + TRR normal 0.772 / 0.625 / 0.996 / 0.918, random yaw within 0.8 % of it on every seed;
+#   Cartesian + TRR random yaw 11.2 / 6.43 / 11.6 / 6.29 (6.9x-14.4x the ST error);
+#   ST + mean loss 0.904 / 0.674 / 1.005 / 0.809: TRR is better on three seeds (0.85x, 0.93x,
+#   0.99x) and worse on one (1.14x), so the test allows TRR up to MEAN_LOSS_SLACK above the
+#   mean loss (the seed spread; 288 steps gave the same spread, 0.84x-1.14x);
+#   quartile scene errors 2.24, 1.99, 7.22, 13.35 / 1.85, 2.94, 5.18, 11.33 / 2.79, 2.65, 6.08,
+#   14.47 / 2.29, 2.74, 6.04, 13.66: the top two quartiles swap on seeds 20 and 22, so only
 #   Q2 < Q3 < Q4 and Q1 < Q3 are asserted;
-#   quartile poses: the top quartile below the bottom one on every seed (0.84-1.12 against
-#   1.86-4.28), the order between them varies.
+#   quartile poses: the top quartile below the bottom one on every seed (0.91-1.39 against
+#   3.92-7.11), the order between them varies.
 YAW_RATIO = 3.0  # the issue's acceptance: w/o ST, random yaw costs >= 3x the error with ST
-YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured <= 1.2 %)
-MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.84x-1.14x)
+YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured <= 0.8 %)
+MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.85x-1.14x)
 
 
 def _shared_checkpoint(root):
-    """The 300-step run of tests/test_convergence.py (not its one-epoch control)."""
+    """The STEPS-step run of tests/test_convergence.py (not its one-epoch control)."""
     from leader.checkpoint import load_checkpoint
 
     return max(root.glob("run*/model.pt"), key=lambda p: load_checkpoint(p).extra["steps"])

@@ -36,25 +36,27 @@ from leader.train import CPU_RECIPE, train
 pytestmark = pytest.mark.slow
 
 FRAMES, FIRST = 16, 44  # the test run revisits frames 35-71 of the training run
-STEPS = 300
+# 12 epochs of 16 batches: 288 (18 epochs) gave 0.63-0.72 m on seeds 20-23 but made the suite's
+# two slow tests ~100 s longer (BENCHMARKS.md, "The convergence test").
+STEPS = 192
 TRAIN_RUN, HELD_OUT_RUN = "2030-01-15", "2030-07-15"
 MAX_OFFSET_M = 2.5  # held out: test frames this close to an interior training frame
 # Without copies the network fits its 16 scans to 0.05 m but misses the held-out frames by
-# 1.15-1.46 m (seeds 20-22); with them, by 0.63-0.69 m (BENCHMARKS.md, "Learning").
+# 1.15-1.46 m (seeds 20-22, 288 steps); with them, by 0.63-0.69 m (BENCHMARKS.md, "Learning").
 AUGMENT = AugmentConfig(copies=3, full_yaw=False)  # as leader.eval.ablate.QUICK
-SEEDS = (20, 21, 22)  # the test trains with the first; benchmarks/measure_convergence.py runs all
-# Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-16,
-# after the firing-time sensor and with copies that keep the recorded heading), on the 28
-# held-out frames, mean position m / mean rotation deg:
+SEEDS = (20, 21, 22, 23)  # the test trains with the first; measure_convergence.py runs all
+# Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-18,
+# 192 steps), on the 28 held-out frames, mean position m / mean rotation deg:
 MEASURED = {  # seed: trained, one-epoch control, fed-a-fixed-scan control
-    20: ((0.631, 1.31), (14.01, 100.9), (9.76, 90.1)),
-    21: ((0.682, 1.44), (18.84, 128.5), (9.99, 90.0)),
-    22: ((0.685, 1.56), (7.27, 123.8), (9.68, 90.0)),
+    20: ((0.772, 1.46), (8.27, 110.4), (9.39, 90.0)),
+    21: ((0.625, 1.57), (17.99, 118.2), (9.85, 90.4)),
+    22: ((0.996, 2.07), (7.72, 109.1), (9.86, 90.1)),
+    23: ((0.918, 2.51), (8.91, 120.1), (9.56, 89.7)),
 }
 MEASURED_BASELINE = (5.00, 89.9)  # the same for every seed
-# 1.8x the worst seed's position error, 1.6x its rotation error; the controls and the baseline
-# are 4x or more beyond these.
-MAX_MEAN_M, MAX_MEAN_DEG = 1.25, 2.5
+# 1.5x the worst seed's position error, 1.6x its rotation error; the controls are 5x or more
+# beyond the position bound, the baseline 3.3x.
+MAX_MEAN_M, MAX_MEAN_DEG = 1.5, 4.0
 BASELINE_FRACTION = 0.3  # and at most this fraction of the baseline's mean position error
 
 

@@ -1,7 +1,7 @@
 """What the ablation variants train on and are evaluated on: the quick and the full setting.
 
 Quick (``leader ablate --quick``, 2 CPU cores): the tiny network with the demo recipe (cosine
-schedule, lr 3e-3, batch 4) for ~300 steps on a stretch of 16 consecutive training frames
+schedule, lr 3e-3, batch 4) for ~200 steps on a stretch of 16 consecutive training frames
 plus 3 moved copies of each, evaluated on the test frames that pass along that stretch (within
 2.5 m of one of its interior frames): the setting of tests/test_convergence.py. Full: the
 paper's recipe (full network, 50 epochs) on the whole training split, the whole test split.
@@ -55,9 +55,12 @@ class StudySetting:
 # recorded heading). With phase alignment a turn changes nothing the Spatial Transformation
 # model sees beyond a whole-bin shift, but a Cartesian model trained on turned copies learns
 # some yaw robustness, which would blur what Table 3 measures.
+# 192 steps (12 epochs of 16 batches): against 288, the suite's two slow tests save ~100 s; the
+# ST + TRR error over seeds 20-23 rises from 0.63-0.72 m to 0.63-1.00 m and every trend holds as
+# before. The demo's coarser grid at 288 steps took as long and erred more (0.84-1.06 m).
 QUICK = StudySetting(
     train=CPU_RECIPE,
-    train_steps=300, augment=AugmentConfig(copies=3, full_yaw=False), center_mode="mean",
+    train_steps=192, augment=AugmentConfig(copies=3, full_yaw=False), center_mode="mean",
     stretch_frames=16)
 FULL = StudySetting()
 
