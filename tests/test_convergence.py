@@ -23,10 +23,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from leader.data.augment import AugmentConfig
 from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
 from leader.data.sequence import sequence_frames
 from leader.data.specs import load_spec
+from leader.eval.ablate import QUICK
 from leader.eval.evaluate import evaluate
 from leader.eval.metrics import PoseMetrics, compute_metrics
 from leader.geometry.se3 import pose_error
@@ -36,14 +36,12 @@ from leader.train import CPU_RECIPE, train
 pytestmark = pytest.mark.slow
 
 FRAMES, FIRST = 16, 44  # the test run revisits frames 35-71 of the training run
-# 12 epochs of 16 batches: 288 (18 epochs) gave 0.63-0.72 m on seeds 20-23 but made the suite's
-# two slow tests ~100 s longer (BENCHMARKS.md, "The convergence test").
-STEPS = 192
+STEPS = QUICK.train_steps  # 192: why, beside leader.eval.ablate.QUICK
 TRAIN_RUN, HELD_OUT_RUN = "2030-01-15", "2030-07-15"
 MAX_OFFSET_M = 2.5  # held out: test frames this close to an interior training frame
 # Without copies the network fits its 16 scans to 0.05 m but misses the held-out frames by
 # 1.15-1.46 m (seeds 20-22, 288 steps); with them, by 0.63-0.69 m (BENCHMARKS.md, "Learning").
-AUGMENT = AugmentConfig(copies=3, full_yaw=False)  # as leader.eval.ablate.QUICK
+AUGMENT = QUICK.augment  # 3 moved copies that keep the recorded heading
 SEEDS = (20, 21, 22, 23)  # the test trains with the first; measure_convergence.py runs all
 # Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-18,
 # 192 steps), on the 28 held-out frames, mean position m / mean rotation deg:

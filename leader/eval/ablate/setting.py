@@ -55,9 +55,10 @@ class StudySetting:
 # recorded heading). With phase alignment a turn changes nothing the Spatial Transformation
 # model sees beyond a whole-bin shift, but a Cartesian model trained on turned copies learns
 # some yaw robustness, which would blur what Table 3 measures.
-# 192 steps (12 epochs of 16 batches): against 288, the suite's two slow tests save ~100 s; the
-# ST + TRR error over seeds 20-23 rises from 0.63-0.72 m to 0.63-1.00 m and every trend holds as
-# before. The demo's coarser grid at 288 steps took as long and erred more (0.84-1.06 m).
+# 192 steps (12 epochs of 16 batches; tests/test_convergence.py trains as many): against 288,
+# the suite's two slow tests save ~100 s; the ST + TRR error over seeds 20-23 rises from
+# 0.63-0.72 m to 0.63-1.00 m and every trend holds as before (BENCHMARKS.md). The demo's
+# coarser grid at 288 steps took as long and erred more (0.84-1.06 m).
 QUICK = StudySetting(
     train=CPU_RECIPE,
     train_steps=192, augment=AugmentConfig(copies=3, full_yaw=False), center_mode="mean",
