@@ -338,7 +338,10 @@ def ablate_command(
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder (every step resumes).")] = Path(
         "runs/demo"),
-    preset: Annotated[str, typer.Option(help="Synthetic dataset preset.")] = "nclt-tiny",
+    preset: Annotated[str, typer.Option(
+        help="Synthetic dataset preset (`leader synth-presets`), read in its own layout; "
+             "oxford-tiny has half the training frames of nclt-tiny, so --epochs 70 gives it "
+             "the same steps.")] = "nclt-tiny",
     seed: int = 0,
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs of the tiny network (default: the demo's recipe).",

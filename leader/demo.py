@@ -18,7 +18,7 @@ import numpy as np
 
 from leader.config import ProjectionConfig, to_dict
 from leader.data.augment import AugmentConfig
-from leader.data.specs import load_spec
+from leader.data.specs import DatasetSpec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.preprocess import PreprocessConfig
@@ -81,11 +81,13 @@ class DemoConfig:
     phase_passes: int = 4
 
 
-def _generate(cfg: DemoConfig, root: Path) -> dict[str, int]:
+def _generate(cfg: DemoConfig, root: Path) -> tuple[dict[str, int], DatasetSpec]:
+    """Write the preset's world into ``root``; return its sequences and the spec that reads it."""
     from synth.output.generate import generate, make_config
 
-    report = generate(make_config(cfg.dataset_preset, cfg.seed), root, preview=True)
-    return report.sequences
+    synth_cfg = make_config(cfg.dataset_preset, cfg.seed)
+    report = generate(synth_cfg, root, preview=True)
+    return report.sequences, synth_cfg.preset.load_spec()
 
 
 def _metrics_rows(metrics: dict[str, PoseMetrics]) -> list[str]:
@@ -113,8 +115,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     out = Path(out_dir)
     t0 = time.perf_counter()
     root = out / "data"
-    sequences = _generate(cfg, root)
-    spec = load_spec("synthetic-nclt")
+    sequences, spec = _generate(cfg, root)  # an Oxford-layout preset is read as Oxford
     t1 = time.perf_counter()
     data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
                       fresh_copy_prob=cfg.fresh_copies)

@@ -56,3 +56,20 @@ def test_the_yaw_study_turns_by_one_stride_of_the_demos_grid():
     coarse = PreprocessConfig(projection=ProjectionConfig(voxel_size=0.3, azimuth_bins=672))
     step = yaw_angles_deg(coarse)[0]
     assert abs(step * 672 / 360 - 16) < 1e-12  # one stride of the encoder, in azimuth bins
+
+
+def test_the_demo_reads_its_world_with_the_spec_of_the_presets_layout(tmp_path, monkeypatch):
+    import synth.output.generate as generate
+    from leader.demo import DemoConfig, _generate
+
+    seen = []
+
+    def fake_generate(cfg, root, preview=True):
+        seen.append(cfg.preset.name)
+        return generate.GenerationReport(root, {"run": 0}, 0)
+
+    monkeypatch.setattr(generate, "generate", fake_generate)
+    for preset, spec_name in (("nclt-tiny", "synthetic-nclt"), ("oxford-tiny", "synthetic-oxford")):
+        sequences, spec = _generate(DemoConfig(dataset_preset=preset), tmp_path)
+        assert spec.name == spec_name and sequences == {"run": 0}
+    assert seen == ["nclt-tiny", "oxford-tiny"]
