@@ -1,10 +1,12 @@
 """The spread over training seeds that sets the bounds of tests/test_convergence.py.
 
-    python benchmarks/measure_convergence.py [--seeds 20 21 22]
+    python benchmarks/measure_convergence.py [--seeds 20 21 22] [--world W]
 
 Runs the test's own pipeline (same data, steps, recipe) once per seed and prints, per seed, the
 held-out metrics of the trained model, of the one-epoch control and of the input-ignoring
 control, next to the scan-ignoring baseline. Copy the numbers into the test's MEASURED.
+``--world W`` runs the same on world W of ``nclt-tiny`` (the test's is 0), on the 16-frame stretch
+that ``leader ablate --quick`` chooses there: do the bounds hold on worlds they were not set on?
 """
 
 from __future__ import annotations
@@ -35,14 +37,16 @@ def _row(name: str, m) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
+    parser.add_argument("--world", type=int, default=0, help="nclt-tiny world seed")
     args = parser.parse_args()
     print("| seed / model | mean m | median m | mean deg | failures | meets bounds |")
     print("| --- | ---: | ---: | ---: | ---: | :---: |")
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             t0 = time.perf_counter()
-            run = run_seed(Path(tmp), seed)
+            run = run_seed(Path(tmp), seed, args.world)
             base = baseline(run.train_frames, run.held_out)
+            print(f"world {args.world}: {len(run.held_out)} held-out frames", flush=True)
             models = {"trained": run.trained, "one epoch": run.one_epoch,
                       "ignores input": ignoring_input(run)}
             for name, reloc in models.items():

@@ -86,16 +86,21 @@ class SeedRun:
     one_epoch: Relocalizer
 
 
-def run_seed(root: Path, seed: int) -> SeedRun:
-    """Generate the data into ``root`` (once), train STEPS steps and one epoch with ``seed``."""
+def run_seed(root: Path, seed: int, world: int = 0) -> SeedRun:
+    """Generate world ``world`` into ``root`` (once), train STEPS steps and one epoch with
+    ``seed``. The test's world 0 trains on frames FIRST..; another world (measure_convergence.py
+    --world) on the stretch that ``leader ablate --quick`` would choose there."""
+    from leader.eval.ablate.setting import best_stretch_start
     from synth.output.generate import generate, make_config
 
-    data = root / "data"
-    generate(make_config("nclt-tiny", 0), data, progress=False)
+    data = root / f"data{world}" if world else root / "data"
+    generate(make_config("nclt-tiny", world), data, progress=False)
     spec = load_spec("synthetic-nclt")
     pre = preprocess_config_for(spec)
-    train_frames = sequence_frames(spec, data, TRAIN_RUN)[FIRST:FIRST + FRAMES]
-    held_out = along_stretch(train_frames, sequence_frames(spec, data, HELD_OUT_RUN))
+    run, test = (sequence_frames(spec, data, name) for name in (TRAIN_RUN, HELD_OUT_RUN))
+    first = FIRST if world == 0 else best_stretch_start(run, test, FRAMES, MAX_OFFSET_M)
+    train_frames = run[first:first + FRAMES]
+    held_out = along_stretch(train_frames, test)
     poses = np.stack([f.pose_44 for f in train_frames])
     center = scene_center(poses, pre.projection.max_range, "mean")
     samples = prepare_samples(train_frames, spec, pre, center, 16, progress=False,
