@@ -81,6 +81,33 @@ def test_resume_gives_the_same_weights_as_one_run(samples, tmp_path):
     assert resumed.losses == straight.losses
 
 
+@pytest.fixture
+def poisoned_empty():
+    """torch.empty and friends return NaN-filled memory while this fixture is active."""
+    import torch.utils.deterministic as det
+
+    was_det, was_fill = torch.are_deterministic_algorithms_enabled(), det.fill_uninitialized_memory
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    det.fill_uninitialized_memory = True
+    yield
+    det.fill_uninitialized_memory = was_fill
+    torch.use_deterministic_algorithms(was_det)
+
+
+def test_no_step_reads_memory_it_never_wrote(samples, tmp_path, poisoned_empty):
+    """Every buffer the engine allocates uninitialised (pair products, pooled outputs) is
+    written before it is read: with NaN in every fresh buffer, the losses of a few steps are
+    the ones of a normal run, bit for bit (one stale row would turn them NaN)."""
+    import torch.utils.deterministic as det
+
+    s, center = samples
+    poisoned = train(_config(max_steps=3), s, PRE, center, tmp_path / "nan", progress=False)
+    det.fill_uninitialized_memory = False
+    plain = train(_config(max_steps=3), s, PRE, center, tmp_path / "plain", progress=False)
+    assert all(math.isfinite(v) for v in poisoned.losses), poisoned.losses
+    assert poisoned.losses == plain.losses
+
+
 def test_bad_config_raises():
     with pytest.raises(ConfigError):
         TrainConfig(loss="nope")
