@@ -339,12 +339,12 @@ def demo(
     out: Annotated[Path, typer.Option(help="Output folder (every step resumes).")] = Path(
         "runs/demo"),
     preset: Annotated[str, typer.Option(
-        help="Synthetic dataset preset (`leader synth-presets`), read in its own layout; "
-             "oxford-tiny has half the training frames of nclt-tiny, so --epochs 70 gives it "
-             "the same steps.")] = "nclt-tiny",
+        help="Synthetic dataset preset (`leader synth-presets`), read in its own layout.")
+    ] = "nclt-tiny",
     seed: int = 0,
     epochs: Annotated[int | None, typer.Option(
-        help="Training epochs of the tiny network (default: the demo's recipe).",
+        help="Training epochs of the tiny network (default: the demo's recipe, 35; 70 on "
+             "oxford-tiny, whose training split has half the frames).",
         min=1, show_default=False)] = None,
     voxel_size: Annotated[float | None, typer.Option(
         help="Voxel size, m (default: the demo's 0.3; the paper's is 0.2).",
@@ -362,7 +362,7 @@ def demo(
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
 
-    from leader.demo import DemoConfig, run_demo
+    from leader.demo import DemoConfig, demo_epochs, run_demo
 
     base = DemoConfig()
     grid = base.projection
@@ -371,7 +371,7 @@ def demo(
     augment = base.augment if augment_xy_sigma is None else replace(
         base.augment, xy_sigma_m=augment_xy_sigma)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
-                  train=replace(base.train, epochs=epochs or base.train.epochs),
+                  train=replace(base.train, epochs=epochs or demo_epochs(preset)),
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
                   augment=augment)
     summary = run_demo(out, cfg)

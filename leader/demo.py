@@ -28,6 +28,15 @@ DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train an
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 DEMO_AUGMENT = AugmentConfig(copies=1, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
+# Epochs of a preset whose training split is not nclt-tiny's ~146 frames: the same ~2,590 steps.
+# oxford-tiny (74 frames): 70 epochs cut the mean error from 2.22 to 1.46 m against 35, in 609 s
+# (BENCHMARKS.md, "Worlds the recipe was never tuned on").
+DEMO_EPOCHS: dict[str, int] = {"oxford-tiny": 70}
+
+
+def demo_epochs(preset: str) -> int:
+    """The demo's training epochs on ``preset`` (DEMO_RECIPE's unless DEMO_EPOCHS says)."""
+    return DEMO_EPOCHS.get(preset, DEMO_RECIPE.epochs)
 
 
 def yaw_angles_deg(preprocess: PreprocessConfig) -> tuple[float, ...]:
