@@ -97,7 +97,7 @@ def poisoned_empty():
 def test_no_step_reads_memory_it_never_wrote(samples, tmp_path, poisoned_empty):
     """Every buffer the engine allocates uninitialised (pair products, pooled outputs) is
     written before it is read: with NaN in every fresh buffer, the losses of a few steps are
-    the ones of a normal run, bit for bit (one stale row would turn them NaN)."""
+    the ones of a normal run, bit for bit (one stale row makes a loss NaN: training stops)."""
     import torch.utils.deterministic as det
 
     s, center = samples
