@@ -343,8 +343,8 @@ def demo(
     ] = "nclt-tiny",
     seed: int = 0,
     epochs: Annotated[int | None, typer.Option(
-        help="Training epochs of the tiny network (default: the demo's recipe, 35; 70 on "
-             "oxford-tiny, whose training split has half the frames).",
+        help="Training epochs of the tiny network (default: the whole epochs nearest to "
+             "the demo's 2,590 steps: 35 on nclt-tiny, 70 on oxford-tiny).",
         min=1, show_default=False)] = None,
     voxel_size: Annotated[float | None, typer.Option(
         help="Voxel size, m (default: the demo's 0.3; the paper's is 0.2).",
@@ -362,7 +362,7 @@ def demo(
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
 
-    from leader.demo import DemoConfig, demo_epochs, run_demo
+    from leader.demo import DemoConfig, run_demo
 
     base = DemoConfig()
     grid = base.projection
@@ -371,7 +371,8 @@ def demo(
     augment = base.augment if augment_xy_sigma is None else replace(
         base.augment, xy_sigma_m=augment_xy_sigma)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
-                  train=replace(base.train, epochs=epochs or demo_epochs(preset)),
+                  train=replace(base.train, epochs=epochs or base.train.epochs),
+                  train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
                   augment=augment)
     summary = run_demo(out, cfg)

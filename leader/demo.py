@@ -28,15 +28,13 @@ DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train an
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 DEMO_AUGMENT = AugmentConfig(copies=1, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
-# Epochs of a preset whose training split is not nclt-tiny's ~146 frames: the same ~2,590 steps.
-# oxford-tiny (74 frames): 70 epochs cut the mean error from 2.22 to 1.46 m against 35, in 609 s
-# (BENCHMARKS.md, "Worlds the recipe was never tuned on").
-DEMO_EPOCHS: dict[str, int] = {"oxford-tiny": 70}
+DEMO_TRAIN_STEPS = 2590  # see DemoConfig.train_steps
 
 
-def demo_epochs(preset: str) -> int:
-    """The demo's training epochs on ``preset`` (DEMO_RECIPE's unless DEMO_EPOCHS says)."""
-    return DEMO_EPOCHS.get(preset, DEMO_RECIPE.epochs)
+def demo_epochs(num_samples: int, batch_size: int, train_steps: int) -> int:
+    """Whole epochs nearest to ``train_steps`` optimizer steps over ``num_samples`` samples."""
+    per_epoch = -(-num_samples // batch_size)
+    return max(1, round(train_steps / per_epoch))
 
 
 def yaw_angles_deg(preprocess: PreprocessConfig) -> tuple[float, ...]:
@@ -58,6 +56,12 @@ class DemoConfig:
     # worlds (average median 0.924 against 0.921 m). 35 epochs over twice the samples (one moved
     # copy per scan, below) are the same 2,590 steps.
     train: TrainConfig = DEMO_RECIPE
+    # The training budget in steps, not epochs: the demo's time is set by its steps, and a
+    # preset's training split may hold any number of frames. Training runs the whole epochs
+    # nearest to it (35 on nclt-tiny's 144-150 frames with their copies, 70 on oxford-tiny's 74:
+    # 35 epochs there gave 2.22 m mean error, 70 gave 1.46 m in 609 s; BENCHMARKS.md, "Worlds
+    # the recipe was never tuned on"). 0: train.epochs.
+    train_steps: int = DEMO_TRAIN_STEPS
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
     # and 22 on worlds 0-2 it cut the mean median error from 1.01 to 0.93 m, the mean error
@@ -129,8 +133,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
                       fresh_copy_prob=cfg.fresh_copies)
     preprocess = preprocess_config_for(spec, projection=cfg.projection)
+    train_cfg = _train_config(cfg, len(split_frames(spec, root, "train")))
     # one worker: the training step already uses both cores of the machine the demo targets
-    result = train_on_dataset(spec, root, out / "train", cfg.train, data, preprocess,
+    result = train_on_dataset(spec, root, out / "train", train_cfg, data, preprocess,
                               progress=progress, loader=LoaderConfig(workers=1))
     t2 = time.perf_counter()
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
@@ -149,7 +154,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     yaw_rows = yaw_study(reloc, xyzi, angles_deg, frame.pose_44)
     summary = {
         "config": to_dict(cfg), "sequences": sequences,
-        "train": {"steps": result.steps, "first_loss": result.losses[0],
+        "train": {"steps": result.steps, "epochs": train_cfg.epochs,
+                  "first_loss": result.losses[0],
                   "last_loss": result.losses[-1]},
         "eval": normal.as_dict(), "eval_random_yaw": turned.as_dict(),
         "yaw_study": [r.as_dict() for r in yaw_rows], "yaw_grid_deg": angles_deg[0],
@@ -159,6 +165,15 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     atomic_write_text(out / "report.json", json.dumps(summary, indent=2))
     atomic_write_text(out / "report.md", _report_md(summary, normal, turned, yaw_rows, out))
     return summary
+
+
+def _train_config(cfg: DemoConfig, num_frames: int) -> TrainConfig:
+    """cfg.train with the epochs of cfg.train_steps over ``num_frames`` and their copies."""
+    if not cfg.train_steps:
+        return cfg.train
+    num_samples = num_frames * (1 + cfg.augment.copies)
+    return replace(cfg.train, epochs=demo_epochs(num_samples, cfg.train.batch_size,
+                                                 cfg.train_steps))
 
 
 @dataclass(frozen=True)

@@ -215,13 +215,10 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
             cfg.fresh_copies) == (3, 0.2, 1024, 0.25)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
-    # A preset with half nclt-tiny's training frames gets twice the epochs, unless told.
-    for extra, epochs in (([], 70), (["--epochs", "3"], 3)):
-        result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--preset",
-                                         "oxford-tiny", *extra])
-        assert result.exit_code == 0, result.output
-        assert (seen[-1].dataset_preset, seen[-1].train.epochs) == ("oxford-tiny", epochs)
-    assert demo.DEMO_RECIPE.epochs == 35 and demo.demo_epochs("nclt-tiny") == 35
+    assert cfg.train_steps == 0  # --epochs replaces the step budget
+    result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--preset", "oxford-tiny"])
+    assert result.exit_code == 0, result.output
+    assert seen[-1] == dataclasses.replace(demo.DemoConfig(), dataset_preset="oxford-tiny")
     assert_refused(runner.invoke(cli.app, ["demo", "--azimuth-bins", "100"]),
                    "expected a multiple of phase_bins=16, got 100")
     # The help states the demo's grid, so it must follow DEMO_PROJECTION.

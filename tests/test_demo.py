@@ -73,3 +73,18 @@ def test_the_demo_reads_its_world_with_the_spec_of_the_presets_layout(tmp_path, 
         sequences, spec = _generate(DemoConfig(dataset_preset=preset), tmp_path)
         assert spec.name == spec_name and sequences == {"run": 0}
     assert seen == ["nclt-tiny", "oxford-tiny"]
+
+
+def test_the_step_budget_gives_the_same_steps_whatever_the_training_split():
+    from dataclasses import replace
+
+    from leader.demo import DemoConfig, _train_config, demo_epochs
+
+    # nclt-tiny worlds 0-4 (146, 150, 146, 144, 148 training frames) and oxford-tiny (74), each
+    # with one moved copy per frame, batch 4: 73, 75, 73, 72, 74 and 37 batches an epoch.
+    cfg = DemoConfig()
+    epochs = [_train_config(cfg, n).epochs for n in (146, 150, 146, 144, 148, 74)]
+    assert epochs == [35, 35, 35, 36, 35, 70]
+    assert demo_epochs(1, 4, 10) == 10 and demo_epochs(10_000, 4, 10) == 1  # at least one
+    explicit = replace(cfg, train=replace(cfg.train, epochs=3), train_steps=0)
+    assert _train_config(explicit, 146).epochs == 3
