@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_geometry_scans import random_tilt, synthetic_scan
 
@@ -149,8 +149,9 @@ def test_rectification_recovers_tilt(i: int) -> None:
 
 
 def test_rectification_is_yaw_equivariant_and_deterministic() -> None:
+    """The refit alone, in the sensor frame, on a flat ground (no canonical frame)."""
     scan = synthetic_scan(3, R_tilt_33=TILTS[3])
-    config = RectifyConfig()
+    config = RectifyConfig(canonical_yaw=False)
     a = rectify(scan.points_n3, config)
     again = rectify(scan.points_n3, config)
     assert np.array_equal(a.T_plane_44, again.T_plane_44)
@@ -162,9 +163,60 @@ def test_rectification_is_yaw_equivariant_and_deterministic() -> None:
         # refit on all points reaches the same plane up to rounding.
         np.testing.assert_allclose(b.T_plane_44[:3, :3], expected, rtol=0, atol=1e-12)
         np.testing.assert_allclose(b.T_plane_44[:3, 3], a.T_plane_44[:3, 3], rtol=0, atol=1e-12)
-    unrefined = RectifyConfig(refine_least_squares=False)
+    unrefined = RectifyConfig(refine_least_squares=False, canonical_yaw=False)
     c, d = rectify(scan.points_n3, unrefined), rectify(scan.points_n3 @ Rz.T, unrefined)
     assert not np.allclose(d.T_plane_44[:3, :3], Rz @ c.T_plane_44[:3, :3] @ Rz.T, atol=1e-9)
+
+
+def _curbed_scan(seed: int, curb_m: float) -> np.ndarray:
+    """A scan whose ground on one side (y > 3 m) is raised by a curb: two near-planes, so the
+    refit has more than one fixed point."""
+    scan = synthetic_scan(seed)
+    points_n3 = scan.points_n3.copy()
+    points_n3[scan.is_ground_n & (points_n3[:, 1] > 3.0), 2] += curb_m
+    return points_n3
+
+
+def _yaw_mismatch(config: RectifyConfig, points_n3: np.ndarray, yaw: float) -> float:
+    """Largest entry of T_plane(turned scan) - Rz T_plane(scan) Rz^T."""
+    Rz = rot_z(yaw)
+    a, b = rectify(points_n3, config), rectify(points_n3 @ Rz.T, config)
+    assert a.ok and b.ok
+    return float(np.abs(b.T_plane_44 - _pose(Rz) @ a.T_plane_44 @ _pose(Rz.T)).max())
+
+
+def _pose(R_33: np.ndarray) -> np.ndarray:
+    T_44 = np.eye(4)
+    T_44[:3, :3] = R_33
+    return T_44
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 50), curb_m=st.floats(0.05, 0.15), yaw=st.floats(-math.pi, math.pi))
+def test_the_fit_in_the_canonical_frame_turns_exactly_with_a_curbed_scan(seed, curb_m, yaw):
+    """Patchwork++'s sectors are fixed in the frame it is given, and the refit can settle on
+    either side of a curb; fitted in the scan's canonical-azimuth frame, T_plane turns with
+    the scan up to rounding."""
+    assert _yaw_mismatch(RectifyConfig(), _curbed_scan(seed, curb_m), yaw) < 1e-12
+
+
+def test_in_the_sensor_frame_a_curb_breaks_the_equivariance() -> None:
+    """The control: the same fit in the sensor frame misses by up to 1e-3 (measured)."""
+    points_n3 = _curbed_scan(0, 0.08)
+    sensor_frame = RectifyConfig(canonical_yaw=False)
+    worst = max(_yaw_mismatch(sensor_frame, points_n3, yaw) for yaw in np.linspace(0.1, 6.2, 13))
+    assert worst > 1e-5
+
+
+def test_the_canonical_frame_leaves_a_balanced_scan_in_the_sensor_frame() -> None:
+    """A scan whose horizontal centroid is the origin has no canonical azimuth: no turn."""
+    from leader.geometry.rectify import canonical_turn
+
+    points_n3 = np.array([[1.0, 0.0, -1.0], [-1.0, 0.0, -1.0], [0.0, 2.0, 0.5], [0.0, -2.0, 0.5]])
+    np.testing.assert_array_equal(canonical_turn(points_n3), np.eye(3))
+    turn_33 = canonical_turn(points_n3[[0, 2]])
+    np.testing.assert_allclose(turn_33 @ np.array([1.0, 2.0, 0.0]), [math.sqrt(5.0), 0.0, 0.0],
+                               atol=1e-12)
 
 
 def test_no_state_carries_over_between_scans_and_no_banner(capfd) -> None:
@@ -178,10 +230,14 @@ def test_no_state_carries_over_between_scans_and_no_banner(capfd) -> None:
     assert "INITIALIZATION" not in out and "RNR" not in out
 
 
-def test_fallback_to_identity_without_ground() -> None:
+@pytest.mark.parametrize(("canonical_yaw", "reason"),
+                         [(False, "ground points"), (True, "ground tilt")])
+def test_fallback_to_identity_without_ground(canonical_yaw: bool, reason: str) -> None:
+    """Walls only: Patchwork++ finds too few ground points in the sensor frame, and in the
+    canonical frame a few on the walls, whose plane is vertical: both fall back."""
     scan = synthetic_scan(2, ground=False)
-    rect = rectify(scan.points_n3, RectifyConfig())
-    assert not rect.ok and "ground points" in rect.reason
+    rect = rectify(scan.points_n3, RectifyConfig(canonical_yaw=canonical_yaw))
+    assert not rect.ok and reason in rect.reason
     assert np.array_equal(rect.T_plane_44, np.eye(4))
     assert np.array_equal(rect.points_rect_n3, scan.points_n3)
 

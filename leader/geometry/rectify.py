@@ -10,6 +10,16 @@ changing. The fixed point no longer depends on which points Patchwork++ happened
 scans a yaw of the input changes the plane by ~1e-3 deg without it and by rounding (~1e-15)
 with it, so T_plane becomes yaw-equivariant like the rest of the pipeline.
 
+Canonical frame (on by default, beyond the paper): the refit's fixed point is not unique where
+the ground has steps or slopes (a curb 8 cm high, a ramp): a turned scan can start the refit
+from another RANSAC plane and settle on another inlier set (measured: planes 0.03 deg and
+0.9 mm apart on a generated `nclt-tiny` scan turned by 1 deg, which moved its pose by 0.17 m).
+So the plane is fitted to the scan turned about z by minus its *canonical azimuth* (the
+direction of the horizontal centroid, ``leader.geometry.phase``), which turns with the scan:
+every turn of a scan hands Patchwork++, RANSAC and the refit the same points up to rounding,
+and the plane found there is turned back. ``RectifyConfig.canonical_yaw = False`` fits in the
+sensor frame, as the authors do.
+
 RANSAC backends: "numpy" (default) draws its samples from ``np.random.default_rng(seed)`` and
 is bit-reproducible; "open3d" is the authors' ``PointCloud.segment_plane`` after
 ``open3d.utility.random.seed(seed)``, but Open3D 0.20 runs its iterations on several threads
@@ -42,14 +52,15 @@ import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from leader.errors import ConfigError, GeometryError
-from leader.geometry.se3 import as_points, axis_angle_to_matrix, make_pose, skew, transform
+from leader.geometry.phase import canonical_azimuth
+from leader.geometry.se3 import as_points, axis_angle_to_matrix, make_pose, rot_z, skew, transform
 
 F64 = NDArray[np.float64]
 E_Z = np.array([0.0, 0.0, 1.0])
@@ -103,6 +114,7 @@ class RectifyConfig:
     seed: int = 0
     refine_least_squares: bool = True  # refit on the inliers among all points (docstring)
     refine_iterations: int = 10  # refits at most, stopping when the inlier set is unchanged
+    canonical_yaw: bool = True  # fit in the scan's canonical-azimuth frame (docstring)
     # Height the rectified ground plane maps to. 0 (the authors') puts the ground exactly on a
     # voxel boundary, so its noise scatters ground points over two height layers at random
     # (about 1 % more voxels on synthetic scans, an occupancy pattern that differs from drive
@@ -385,12 +397,33 @@ def _implausible(n_3: F64, h: float, config: RectifyConfig) -> str:
     return ""
 
 
+def canonical_turn(points_n3: F64) -> F64:
+    """The 3x3 turn about z that takes the scan's canonical azimuth to 0 (identity when the
+    horizontal centroid is at the origin): a scan turned by any yaw maps to the same points."""
+    try:
+        return rot_z(-canonical_azimuth(points_n3))
+    except GeometryError:  # no direction to turn to (an empty or balanced scan)
+        return np.eye(3)
+
+
 def estimate_ground_plane(
     points_n3: ArrayLike, config: RectifyConfig, intensity_n: ArrayLike | None = None
 ) -> PlaneFit:
-    """Patchwork++ ground points -> RANSAC plane, upward normal; ok=False when implausible."""
+    """Patchwork++ ground points -> RANSAC plane, upward normal; ok=False when implausible.
+
+    With ``config.canonical_yaw`` the plane is fitted in the scan's canonical-azimuth frame and
+    turned back, so that it turns exactly with the scan (module docstring)."""
     pts_n3 = as_points(points_n3, "points_n3")
     inten_n = _check_intensity(intensity_n, len(pts_n3))
+    if not config.canonical_yaw:
+        return _fit_ground_plane(pts_n3, config, inten_n)
+    R_33 = canonical_turn(pts_n3)
+    plane = _fit_ground_plane(pts_n3 @ R_33.T, config, inten_n)
+    return replace(plane, normal_3=R_33.T @ plane.normal_3)
+
+
+def _fit_ground_plane(pts_n3: F64, config: RectifyConfig, inten_n: F64 | None) -> PlaneFit:
+    """The fit of :func:`estimate_ground_plane` in the frame the points are given in."""
     if len(pts_n3) < config.min_ground_points:  # not worth (or safe) running Patchwork++ on
         ground_k = np.zeros(0, dtype=np.int64)
     else:
