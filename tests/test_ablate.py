@@ -207,22 +207,24 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
 # --- the paper's trends on the quick setting (one slow test) ---
 
 # Measured with benchmarks/measure_ablation_trends.py on a fresh nclt-tiny seed-0 world (the
-# quick setting's 192 steps; copies keep the recorded heading, as in the paper's training), mean
-# position error (m) on the 28 test frames along the stretch, training seeds 20 (the test's),
-# 21, 22 and 23 (BENCHMARKS.md, "Ablation"):
-#   ST + TRR normal 0.772 / 0.625 / 0.996 / 0.918, random yaw within 0.8 % of it on every seed;
-#   Cartesian + TRR random yaw 11.2 / 6.43 / 11.6 / 6.29 (6.9x-14.4x the ST error);
-#   ST + mean loss 0.904 / 0.674 / 1.005 / 0.809: TRR is better on three seeds (0.85x, 0.93x,
-#   0.99x) and worse on one (1.14x), so the test allows TRR up to MEAN_LOSS_SLACK above the
-#   mean loss (the seed spread; 288 steps gave the same spread, 0.84x-1.14x);
-#   quartile scene errors 2.24, 1.99, 7.22, 13.35 / 1.85, 2.94, 5.18, 11.33 / 2.79, 2.65, 6.08,
-#   14.47 / 2.29, 2.74, 6.04, 13.66: the top two quartiles swap on seeds 20 and 22, so only
+# quick setting's 192 steps; copies keep the recorded heading, as in the paper's training; the
+# ground fitted in the canonical frame), mean position error (m) on the 28 test frames along
+# the stretch, training seeds 20 (the test's), 21, 22 and 23 (BENCHMARKS.md, "Ablation"):
+#   ST + TRR normal 0.846 / 0.642 / 1.067 / 1.208, random yaw equal to it on every seed;
+#   Cartesian + TRR random yaw 7.33 / 6.81 / 11.8 / 6.05 (5.0x-11.0x the ST error);
+#   ST + mean loss 0.888 / 0.699 / 0.977 / 0.801: TRR 0.95x / 0.92x / 1.09x / 1.51x; over four
+#   more seeds (24-27) 1.18x / 1.38x / 0.75x / 1.01x, and 1.14x / 1.03x / 1.08x / 0.88x with the
+#   code before the canonical fit: at this budget the seed decides by +-25 %, so the test
+#   allows TRR up to MEAN_LOSS_SLACK above the mean loss on its seed, and 2 of the 8 measured
+#   seeds lie beyond that;
+#   quartile scene errors 2.35, 1.93, 6.64, 13.13 / 1.85, 2.74, 5.32, 11.95 / 2.75, 2.83, 6.41,
+#   13.18 / 2.22, 3.08, 5.44, 14.74: the top two quartiles swap on seed 20, so only
 #   Q2 < Q3 < Q4 and Q1 < Q3 are asserted;
-#   quartile poses: the top quartile below the bottom one on every seed (0.91-1.39 against
-#   3.92-7.11), the order between them varies.
+#   quartile poses: the top quartile below the bottom one on every seed (0.87-1.47 against
+#   3.45-5.53), the order between them varies.
 YAW_RATIO = 3.0  # the acceptance: w/o ST, random yaw costs >= 3x the error with ST
-YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured <= 0.8 %)
-MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.85x-1.14x)
+YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured: equal)
+MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.75x-1.51x)
 
 
 def _shared_checkpoint(root):

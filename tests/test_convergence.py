@@ -44,17 +44,18 @@ MAX_OFFSET_M = 2.5  # held out: test frames this close to an interior training f
 AUGMENT = QUICK.augment  # 3 moved copies that keep the recorded heading
 SEEDS = (20, 21, 22, 23)  # the test trains with the first; measure_convergence.py runs all
 # Measured on the 2-core CPU machine (python benchmarks/measure_convergence.py, 2026-12-18,
-# 192 steps), on the 28 held-out frames, mean position m / mean rotation deg:
+# 192 steps, the ground fitted in the canonical frame), on the 28 held-out frames, mean
+# position m / mean rotation deg (seeds 24-27, also measured: 0.70-0.97 m, 1.38-2.61 deg):
 MEASURED = {  # seed: trained, one-epoch control, fed-a-fixed-scan control
-    20: ((0.772, 1.46), (8.27, 110.4), (9.39, 90.0)),
-    21: ((0.625, 1.57), (17.99, 118.2), (9.85, 90.4)),
-    22: ((0.996, 2.07), (7.72, 109.1), (9.86, 90.1)),
-    23: ((0.918, 2.51), (8.91, 120.1), (9.56, 89.7)),
+    20: ((0.846, 1.77), (14.00, 123.6), (9.41, 90.0)),
+    21: ((0.642, 1.86), (15.27, 130.2), (9.90, 90.1)),
+    22: ((1.067, 2.49), (7.34, 111.9), (9.51, 89.7)),
+    23: ((1.208, 3.51), (9.59, 115.6), (10.03, 90.0)),
 }
 MEASURED_BASELINE = (5.00, 89.9)  # the same for every seed
-# 1.5x the worst seed's position error, 1.6x its rotation error; the controls are 5x or more
-# beyond the position bound, the baseline 3.3x.
-MAX_MEAN_M, MAX_MEAN_DEG = 1.5, 4.0
+# 1.24x the worst seed's position error (1.5 m is also BASELINE_FRACTION of the baseline) and
+# 1.4x its rotation error; the controls are 4x or more beyond the position bound.
+MAX_MEAN_M, MAX_MEAN_DEG = 1.5, 5.0
 BASELINE_FRACTION = 0.3  # and at most this fraction of the baseline's mean position error
 
 
