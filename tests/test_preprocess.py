@@ -118,8 +118,9 @@ def test_features_are_yaw_invariant_exactly_without_rectification(seed, k) -> No
 @settings(max_examples=6)
 @given(seed=st.integers(0, 10_000), k=st.integers(-L + 1, L - 1))
 def test_features_are_yaw_invariant_with_rectification(seed, k) -> None:
-    """The same with Patchwork++ + RANSAC on a tilted scan: the refit on all points makes
-    T_plane equivariant up to rounding, so voxels and features match."""
+    """The same with Patchwork++ + RANSAC on a tilted scan: the fit in the scan's canonical
+    frame (and the refit on all points) makes T_plane equivariant up to rounding, so voxels
+    and features match."""
     config = PreprocessConfig(phase_align=False)
     raw = _offset_scan(seed, tilt=TILT)
     assert preprocess_scan(raw, config).rectified
