@@ -186,6 +186,9 @@ def train_command(
     seed: int = 20,
     max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).",
                                            min=0)] = 0,
+    time_budget: Annotated[float, typer.Option(
+        help="End within this many minutes from the start, preprocessing included; a cosine "
+             "schedule then ends with it (0: no budget).", min=0.0)] = 0.0,
     every: Annotated[int, typer.Option(help="Use every n-th training frame.", min=1)] = 1,
     coordinate_scale: Annotated[float, typer.Option(help="Metres per network unit.",
                                                     callback=_positive)] = 1.0,
@@ -240,9 +243,11 @@ def train_command(
     from leader.data.specs import load_spec
     from leader.data.stream import LoaderConfig
     from leader.train import TrainConfig
+    from leader.train.budget import TimeBudget
     from leader.train.distributed import distributed_session
     from leader.train.workflow import DataConfig, train_on_dataset
 
+    budget = TimeBudget.from_now(60 * time_budget) if time_budget else None
     spec = load_spec(dataset)
     config = TrainConfig(preset=preset.value, loss=loss.value, epochs=epochs,
                          batch_size=batch_size, lr=lr, lr_gamma=lr_gamma,
@@ -258,9 +263,11 @@ def train_command(
                       fresh_copy_prob=fresh_copies, val_split=val_split, val_every=val_every)
     with distributed_session(device) as ctx:
         result = train_on_dataset(spec, root, out, config, data, pre, progress=ctx.main,
-                                  loader=LoaderConfig(workers=workers), force=force)
+                                  loader=LoaderConfig(workers=workers), force=force,
+                                  budget=budget)
     if ctx.main:
-        console.print(f"trained {result.steps} steps, last loss {result.losses[-1]:.3f}; "
+        console.print(f"trained {result.steps} steps (of {result.planned_steps} planned), "
+                      f"last loss {result.losses[-1]:.3f}; "
                       f"checkpoint: {result.checkpoint}")
 
 
@@ -358,6 +365,9 @@ def demo(
     augment_xy_sigma: Annotated[float | None, typer.Option(
         help="Std of the horizontal sensor move of each moved copy, m (default: the demo's "
              "1; AugmentConfig's is 0.5).", min=0.0, show_default=False)] = None,
+    time_budget: Annotated[float | None, typer.Option(
+        help="Wall-clock budget of the whole demo, s: training ends early when the rest "
+             "would not fit (default: 900; 0: none).", min=0.0, show_default=False)] = None,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
@@ -374,7 +384,8 @@ def demo(
                   train=replace(base.train, epochs=epochs or base.train.epochs),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
-                  augment=augment)
+                  augment=augment,
+                  time_budget_s=base.time_budget_s if time_budget is None else time_budget)
     summary = run_demo(out, cfg)
     console.print(f"report: {out / 'report.md'} ({summary['seconds']['total']:.0f} s)")
     Console().print((out / "report.md").read_text())

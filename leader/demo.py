@@ -23,6 +23,7 @@ from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig
+from leader.train.budget import TimeBudget
 
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train and .augment
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
@@ -60,7 +61,8 @@ class DemoConfig:
     # preset's training split may hold any number of frames. Training runs the whole epochs
     # nearest to it (35 on nclt-tiny's 144-150 frames with their copies, 70 on oxford-tiny's 74:
     # 35 epochs there gave 2.22 m mean error, 70 gave 1.46 m in 609 s; BENCHMARKS.md, "Worlds
-    # the recipe was never tuned on"). 0: train.epochs.
+    # the recipe was never tuned on"). 0: train.epochs. A slow machine runs fewer
+    # (time_budget_s below).
     train_steps: int = DEMO_TRAIN_STEPS
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
@@ -92,6 +94,26 @@ class DemoConfig:
     # pooled (InferenceConfig.phase_passes): measured on seed 0, K = 4 cuts the median error
     # from 1.21 m to 0.93 m for 3x the inference time (BENCHMARKS.md).
     phase_passes: int = 4
+    # Wall-clock budget of the whole demo, s (0: none). Training ends early, its cosine with
+    # it, when the rest would not fit (leader.train.budget): by the budget less a margin, and
+    # less the evaluations' time, counted in training steps of the measured speed. On the
+    # 2-core AMD EPYC machine the demo takes 570-750 s and the budget does not bind; on a
+    # slower Intel Xeon of the same size it took 889 s on seed 0 and would have taken ~1,200 s
+    # on seed 1 without it (BENCHMARKS.md).
+    time_budget_s: float = 900.0
+    time_margin_s: float = 20.0
+    # Training steps' worth of time kept per test frame for both evaluations and the yaw
+    # study, at 4 phase passes (scaled by phase_passes / 4): they took the time of 3.0-6.2
+    # steps per frame on the two machine kinds (BENCHMARKS.md).
+    eval_steps_per_frame: float = 6.5
+
+
+def training_budget(cfg: DemoConfig, test_frames: int, start: float) -> TimeBudget | None:
+    """The budget of the demo's training (started at ``start`` on perf_counter), or None."""
+    if not cfg.time_budget_s:
+        return None
+    return TimeBudget(start + cfg.time_budget_s - cfg.time_margin_s, time.perf_counter,
+                      cfg.eval_steps_per_frame * test_frames * cfg.phase_passes / 4)
 
 
 def _generate(cfg: DemoConfig, root: Path) -> tuple[dict[str, int], DatasetSpec]:
@@ -134,9 +156,10 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
                       fresh_copy_prob=cfg.fresh_copies)
     preprocess = preprocess_config_for(spec, projection=cfg.projection)
     train_cfg = _train_config(cfg, len(split_frames(spec, root, "train")))
+    budget = training_budget(cfg, len(split_frames(spec, root, "test", cfg.every_test)), t0)
     # one worker: the training step already uses both cores of the machine the demo targets
     result = train_on_dataset(spec, root, out / "train", train_cfg, data, preprocess,
-                              progress=progress, loader=LoaderConfig(workers=1))
+                              progress=progress, loader=LoaderConfig(workers=1), budget=budget)
     t2 = time.perf_counter()
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
                                  EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes),
@@ -154,7 +177,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     yaw_rows = yaw_study(reloc, xyzi, angles_deg, frame.pose_44)
     summary = {
         "config": to_dict(cfg), "sequences": sequences,
-        "train": {"steps": result.steps, "epochs": train_cfg.epochs,
+        "train": {"steps": result.steps, "planned_steps": result.planned_steps,
+                  "epochs": train_cfg.epochs,
                   "first_loss": result.losses[0],
                   "last_loss": result.losses[-1]},
         "eval": normal.as_dict(), "eval_random_yaw": turned.as_dict(),
@@ -165,6 +189,13 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     atomic_write_text(out / "report.json", json.dumps(summary, indent=2))
     atomic_write_text(out / "report.md", _report_md(summary, normal, turned, yaw_rows, out))
     return summary
+
+
+def _steps_text(train: dict) -> str:
+    planned = train.get("planned_steps", train["steps"])
+    if train["steps"] >= planned:
+        return f"{train['steps']} steps"
+    return f"{train['steps']} steps (of {planned}: the rest did not fit the time budget)"
 
 
 def _train_config(cfg: DemoConfig, num_frames: int) -> TrainConfig:
@@ -216,7 +247,7 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         "# LEADER CPU demo", "",
         f"Synthetic dataset `{s['config']['dataset_preset']}` (seed {s['config']['seed']}): "
         + ", ".join(f"{k}: {v} frames" for k, v in s["sequences"].items()) + ".",
-        f"Training: {s['train']['steps']} steps of the `{s['config']['train']['preset']}` "
+        f"Training: {_steps_text(s['train'])} of the `{s['config']['train']['preset']}` "
         f"network, loss {s['train']['first_loss']:.2f} -> {s['train']['last_loss']:.2f}.",
         f"Time: generate {secs['generate']:.0f} s, train {secs['train']:.0f} s, evaluate "
         f"{secs['evaluate']:.0f} s.", "",

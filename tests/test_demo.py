@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import copy
 
+import pytest
+
 from leader.demo import acceptance
 
 
@@ -88,3 +90,20 @@ def test_the_step_budget_gives_the_same_steps_whatever_the_training_split():
     assert demo_epochs(1, 4, 10) == 10 and demo_epochs(10_000, 4, 10) == 1  # at least one
     explicit = replace(cfg, train=replace(cfg.train, epochs=3), train_steps=0)
     assert _train_config(explicit, 146).epochs == 3
+
+
+def test_the_time_budget_keeps_room_for_the_evaluations():
+    from dataclasses import replace
+
+    from leader.demo import DemoConfig, _steps_text, training_budget
+
+    cfg = DemoConfig()  # 900 s less 20 s, and 6.5 steps' time per test frame at 4 passes
+    budget = training_budget(cfg, 78, 100.0)
+    assert budget.deadline == pytest.approx(100 + 900 - 20)
+    assert budget.reserve_steps == pytest.approx(6.5 * 78)
+    assert training_budget(replace(cfg, phase_passes=8), 78, 0.0).reserve_steps == \
+        pytest.approx(13 * 78)
+    assert training_budget(replace(cfg, time_budget_s=0.0), 78, 0.0) is None
+    assert _steps_text({"steps": 2555, "planned_steps": 2555}) == "2555 steps"
+    assert "of 2555" in _steps_text({"steps": 2400, "planned_steps": 2555})
+    assert _steps_text({"steps": 2555}) == "2555 steps"  # a report written before the budget

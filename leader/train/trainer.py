@@ -37,6 +37,7 @@ from leader.loss import get_loss
 from leader.model import LeaderNet, make_config
 from leader.preprocess import PreprocessConfig
 from leader.runtime import tune_cpu_allocator
+from leader.train.budget import TimeBudget
 from leader.train.distributed import DistContext
 from leader.train.global_norm import use_global_batchnorm
 from leader.train.guard import check_gradients, check_loss
@@ -114,6 +115,7 @@ class TrainResult:
     checkpoint: Path
     losses: list[float] = field(default_factory=list)
     steps: int = 0
+    planned_steps: int = 0  # what the configuration asked for (more than steps: time budget)
 
 
 __all__ = ["CPU_RECIPE", "ScanSpaces", "TrainConfig", "TrainResult", "train"]
@@ -127,26 +129,31 @@ class _Progress:
     batch: int = 0
     step: int = 0
     losses: list[float] = field(default_factory=list)
+    stop_at: int = 0  # the last step a time budget left (0: none)
 
 
-def _save_state(out: Path, model, opt, sched, p: _Progress) -> None:
+def _save_state(out: Path, model, opt, sched: Schedule, p: _Progress) -> None:
     state = {"model": model.state_dict(), "optimizer": opt.state_dict(),
-             "scheduler": sched.state_dict(), "epoch": p.epoch, "batch": p.batch,
-             "step": p.step, "losses": p.losses}
+             "scheduler": sched.scheduler.state_dict(), "epoch": p.epoch, "batch": p.batch,
+             "step": p.step, "losses": p.losses, "stop_at": p.stop_at}
+    if sched.timeline is not None:
+        state["timeline"] = sched.timeline.state_dict()
     with atomic_path(out / STATE_FILE) as tmp:
         torch.save(state, tmp)
 
 
-def _restore(out: Path, model, opt, sched) -> _Progress:
+def _restore(out: Path, model, opt, sched: Schedule) -> _Progress:
     path = out / STATE_FILE
     if not path.is_file():
         return _Progress()
     state = torch.load(path, map_location=model.device, weights_only=True)
     model.load_state_dict(state["model"])
     opt.load_state_dict(state["optimizer"])
-    sched.load_state_dict(state["scheduler"])
+    sched.scheduler.load_state_dict(state["scheduler"])
+    if sched.timeline is not None and "timeline" in state:
+        sched.timeline.load_state_dict(state["timeline"])
     return _Progress(int(state["epoch"]), int(state["batch"]), int(state["step"]),
-                     list(state["losses"]))
+                     list(state["losses"]), int(state.get("stop_at", 0)))
 
 
 Monitor = Callable[[int, float, LeaderNet], None]
@@ -172,10 +179,12 @@ class _Run:
     monitor: Monitor | None = None
     monitor_every: int = 0
     seconds: float = 0.0  # optimizer-step time, without the monitor's
+    planned: int = 0  # optimizer steps the configuration asks for
+    budget: TimeBudget | None = None
 
     def save(self, p: _Progress) -> None:
         if self.ctx.main:
-            _save_state(self.out, self.model, self.opt, self.sched.scheduler, p)
+            _save_state(self.out, self.model, self.opt, self.sched, p)
 
 
 @dataclass(frozen=True)
@@ -186,6 +195,7 @@ class TrainExtras:
     loader: LoaderConfig = field(default_factory=LoaderConfig)  # for CachedSamples
     force: bool = False  # resume even when the saved configuration differs
     ctx: DistContext | None = None  # None: the initialised process group, if any
+    budget: TimeBudget | None = None  # end by this deadline (leader.train.budget)
 
 
 def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
@@ -205,13 +215,14 @@ def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
     model.to(device, weight_dtype(config.precision)).train()
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     source = _source(samples, model, config, ctx, extras.loader)
-    sched = make_schedule(config.schedule, opt, gamma=config.lr_gamma,
-                          total_steps=config.total_steps_of(len(source.global_batches(0))),
+    planned = config.total_steps_of(len(source.global_batches(0)))
+    sched = make_schedule(config.schedule, opt, gamma=config.lr_gamma, total_steps=planned,
                           warmup_steps=config.warmup_steps, final_ratio=config.final_lr_ratio)
-    p = _restore(out, model, opt, sched.scheduler)
+    p = _restore(out, model, opt, sched)
     net = _parallel(model, ctx)
     run = _Run(config, model, net, opt, sched, source, ctx, out, progress,
-               MetricsLog(out, p.step) if ctx.main else None, monitor, monitor_every)
+               MetricsLog(out, p.step) if ctx.main else None, monitor, monitor_every,
+               planned=planned, budget=extras.budget)
     try:
         _run_epochs(run, p, extras.validation, preprocess, scene_center)
     finally:
@@ -219,7 +230,7 @@ def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
             run.log.close()
     _save_model(run, preprocess, scene_center, p)
     ctx.barrier()
-    return TrainResult(model.eval(), out / MODEL_FILE, p.losses, p.step)
+    return TrainResult(model.eval(), out / MODEL_FILE, p.losses, p.step, planned)
 
 
 def _check_config_file(out: Path, config: TrainConfig, force: bool, ctx: DistContext) -> None:
@@ -263,6 +274,8 @@ def _run_epochs(run: _Run, p: _Progress, validation: Samples | None,
     while p.epoch < config.epochs and not _finished(config, p):
         _run_epoch(run, p)
         if p.batch == len(run.source.global_batches(p.epoch)):
+            if run.budget is not None:
+                run.budget.mark(p.step)
             if validation is not None and len(validation):
                 metrics = validate(run.model, validation, config.batch_size, config.loss,
                                    run.ctx, config.precision)
@@ -283,7 +296,26 @@ def _save_model(run: _Run, preprocess: PreprocessConfig, scene_center: np.ndarra
 
 
 def _finished(config: TrainConfig, p: _Progress) -> bool:
-    return bool(config.max_steps) and p.step >= config.max_steps
+    return (bool(config.max_steps) and p.step >= config.max_steps) or \
+        (bool(p.stop_at) and p.step >= p.stop_at)
+
+
+def _apply_budget(run: _Run, p: _Progress) -> None:
+    """Move the run's end to the last step its time budget leaves, and the cosine's with it.
+
+    Process 0 decides for every process, so that all stop at the same step.
+    """
+    if run.budget is None:
+        return
+    last = run.budget.last_step(p.step, run.planned) if run.ctx.main else 0
+    last = int(run.ctx.sum([float(last)])[0])
+    if last == (p.stop_at or run.planned):
+        return
+    if not p.stop_at and run.progress and run.ctx.main:
+        tqdm.write(f"time budget: training ends at step {last} of {run.planned}")
+    p.stop_at = last
+    if run.sched.timeline is not None:
+        run.sched.timeline.end_at(p.step, last)
 
 
 def _batch_loss(run: _Run, batch: ScanBatch, global_size: int) -> torch.Tensor:
@@ -331,6 +363,7 @@ def _run_epoch(run: _Run, p: _Progress) -> None:
             p.losses.append(value)
             seconds = time.perf_counter() - t0
             run.seconds += seconds
+            _apply_budget(run, p)
             _after_step(run, p, lr, seconds, grad_norm)
             bar.update(1)
             bar.set_postfix(loss=f"{value:.3f}")

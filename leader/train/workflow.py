@@ -19,6 +19,7 @@ from leader.errors import ConfigError
 from leader.io import atomic_write_text
 from leader.model import make_config
 from leader.preprocess import PreprocessConfig
+from leader.train.budget import TimeBudget
 from leader.train.distributed import DistContext
 from leader.train.resume import check_resume
 from leader.train.trainer import STATE_FILE, TrainConfig, TrainExtras, TrainResult, train
@@ -54,8 +55,12 @@ RESUME_MAY_CHANGE = {"root", "data.stream", "data.cache_workers", "data.compress
 def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
                      config: TrainConfig, data: DataConfig = DataConfig(),
                      preprocess: PreprocessConfig | None = None, progress: bool = True,
-                     loader: LoaderConfig | None = None, force: bool = False) -> TrainResult:
-    """Train on the training split of ``root``; writes the resolved configs into ``out_dir``."""
+                     loader: LoaderConfig | None = None, force: bool = False,
+                     budget: TimeBudget | None = None) -> TrainResult:
+    """Train on the training split of ``root``; writes the resolved configs into ``out_dir``.
+
+    With a ``budget``, training ends by its deadline (preprocessing counts against it).
+    """
     ctx = DistContext.current()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -82,7 +87,7 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
                               DataConfig(stream=data.stream, cache_workers=data.cache_workers,
                                          compress=data.compress), False, ctx)
     return train(config, samples, pre, center, out, progress,
-                 extras=TrainExtras(validation, loader or LoaderConfig(), force))
+                 extras=TrainExtras(validation, loader or LoaderConfig(), force, budget=budget))
 
 
 def _samples(frames, spec, pre, center, stride, out: Path, data: DataConfig, progress: bool,
