@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from leader.errors import LeaderError
@@ -413,7 +414,8 @@ def main() -> None:
     try:
         app()
     except LeaderError as err:
-        console.print(f"[bold red]error:[/] {err}")
+        # One line however long (paths stay whole), and brackets in it are not markup.
+        console.print(f"[bold red]error:[/] {escape(str(err))}", soft_wrap=True)
         raise SystemExit(2) from err
 
 

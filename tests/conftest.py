@@ -1,4 +1,5 @@
-"""Shared test configuration: hypothesis profiles and the shared-data switch."""
+"""Shared test configuration: hypothesis profiles, the shared-data switch and the split of the
+suite over pytest-xdist workers (`tools/test.sh` runs two)."""
 
 from __future__ import annotations
 
@@ -57,3 +58,57 @@ def convergence_run(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("convergence")
     return root, run_seed(root, SEEDS[0])
+
+
+# --- pytest-xdist: two workers on two cores (tools/test.sh) ---
+
+SHARED_RUN_GROUP = "convergence"  # tests that use the session-trained convergence run
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In an xdist worker, give torch its share of the cores: two workers of two threads each
+    on two cores would oversubscribe them. Spawned processes inherit OMP_NUM_THREADS."""
+    workers = os.environ.get("PYTEST_XDIST_WORKER_COUNT")
+    if not workers:
+        return
+    threads = max(1, len(os.sched_getaffinity(0)) // int(workers))
+    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    import torch
+
+    torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Tests that share the convergence run go to one worker, so it is trained once."""
+    for item in items:
+        if "convergence_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group(SHARED_RUN_GROUP))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config: pytest.Config, log):
+    """With ``--dist loadgroup``: each xdist group is one unit of work, sent out first (the
+    convergence run is the suite's longest chain), and every other test goes with its file,
+    so that module fixtures are built once."""
+    if config.getvalue("dist") != "loadgroup":
+        return None
+    from xdist.scheduler import LoadGroupScheduling
+
+    class GroupsFirstThenFiles(LoadGroupScheduling):
+        def __init__(self, config: pytest.Config, log=None) -> None:
+            super().__init__(config, log)
+            self.groups: set[str] = set()
+
+        def _split_scope(self, nodeid: str) -> str:
+            scope = super()._split_scope(nodeid)  # the group's name, or the nodeid itself
+            if scope == nodeid:
+                return nodeid.split("::", 1)[0]
+            self.groups.add(scope)
+            return scope
+
+        def _assign_work_unit(self, node) -> None:
+            for scope in [s for s in self.workqueue if s in self.groups]:
+                self.workqueue.move_to_end(scope, last=False)
+            super()._assign_work_unit(node)
+
+    return GroupsFirstThenFiles(config, log)

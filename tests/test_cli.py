@@ -153,7 +153,8 @@ def test_checkpoint_with_wrong_weight_shapes_is_one_clear_error(tmp_path):
     proc = run_cli("eval", "--checkpoint", str(ckpt), "--dataset", "synthetic-nclt", "--root",
                    str(tmp_path))
     assert proc.returncode == 2, proc.stderr
-    err = " ".join(proc.stderr.split())
+    err = proc.stderr.strip()
+    assert "\n" not in err, err  # one line, however long the path: it stays copyable
     assert f"{ckpt}: field 'state_dict'" in err and "size mismatch" in err and name in err
     assert "Traceback" not in proc.stderr + proc.stdout
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from leader.data.sequence import Frame
-from leader.errors import ConfigError
+from leader.errors import ConfigError, GeometryError
 from leader.eval.perturb import (
     PERTURBATIONS,
     FramePerturbation,
@@ -134,3 +136,95 @@ def test_fixed_yaw_rows_and_unknown_names():
     assert yaw_perturbation(90).label == "Yaw +90 deg"
     with pytest.raises(ConfigError, match="perturbation"):
         get_perturbation("bogus")
+
+
+# --- the boundaries and defaults each function documents (found by tools/mutation.py) ---
+
+
+def test_scans_of_another_shape_are_one_clear_error():
+    for bad in (np.zeros((10, 3)), np.zeros(4), np.zeros((2, 4, 1))):
+        with pytest.raises(GeometryError, match=r"expected shape \(N, 4\)"):
+            crop_fov(bad)
+
+
+def test_random_tilt_draws_pitch_and_roll_each_up_to_ten_degrees():
+    pitch, roll = [], []
+    for s in range(200):
+        A = random_tilt(_ground(3), np.random.default_rng(s))[1]
+        # A = R_y(pitch) R_x(roll): A[2, 0] = -sin(pitch), A[1, 1:] = (cos(roll), -sin(roll))
+        pitch.append(np.rad2deg(-np.arcsin(A[2, 0])))
+        roll.append(np.rad2deg(np.arctan2(-A[1, 2], A[1, 1])))
+    for angles in (np.abs(pitch), np.abs(roll)):
+        assert angles.max() <= 10.0 and angles.max() > 9.5  # uniform over [-10, 10]
+
+
+def test_fov_crop_bounds_and_its_edge():
+    scan = _scan()
+    out, A = crop_fov(scan)  # the default is Table 5's 180 deg
+    assert len(out) == int((scan[:, 0] >= 0).sum())
+    assert np.array_equal(A, np.eye(4))
+    assert len(crop_fov(scan, 360.0)[0]) == len(scan)
+    ahead = np.array([[10.0, 0.0, 0.0, 1.0], [10.0, 0.04, 0.0, 1.0], [10.0, 0.1, 0.0, 1.0]])
+    np.testing.assert_array_equal(crop_fov(ahead, 0.5)[0], ahead[:2])  # 0.23 deg kept, 0.57 not
+    for bad in (-1.0, 360.5, 400.0):
+        with pytest.raises(ConfigError, match="fov_deg"):
+            crop_fov(scan, bad)
+    # points exactly on the y axis lie on the 180 deg edge: kept (x >= 0)
+    edge = np.array([[0.0, 5.0, 1.0, 7.0], [0.0, -3.0, 0.0, 1.0], [-1e-9, 2.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(crop_fov(edge, 180.0)[0], edge[:2])
+
+
+def test_dropout_fraction_bounds():
+    scan = _scan(100)
+    out, A = drop_points(scan, 0.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(out, scan)
+    assert np.array_equal(A, np.eye(4))
+    for bad in (-0.1, 1.0, 1.5):
+        with pytest.raises(ConfigError, match="fraction"):
+            drop_points(scan, bad, np.random.default_rng(0))
+
+
+def test_gaussian_noise_default_zero_mean_and_bounds():
+    scan = _scan(20000)
+    out, A = gaussian_noise(scan, np.random.default_rng(1))  # the default is Table 5's 0.05 m
+    diff = out[:, :3] - scan[:, :3]
+    assert np.std(diff) == pytest.approx(0.05, rel=0.02)
+    assert np.abs(diff.mean(axis=0)).max() < 0.003  # 4 standard errors of 20,000 draws
+    assert np.array_equal(A, np.eye(4))
+    np.testing.assert_array_equal(gaussian_noise(scan, np.random.default_rng(1), 0.0)[0], scan)
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(ConfigError, match="sigma_m"):
+            gaussian_noise(scan, np.random.default_rng(1), bad)
+
+
+def test_registered_perturbations_do_what_their_rows_say():
+    scan, rng = _scan(), np.random.default_rng(0)
+    out, A = PERTURBATIONS["none"].fn(scan, rng)
+    np.testing.assert_array_equal(out, scan)
+    assert np.array_equal(A, np.eye(4))
+    A = PERTURBATIONS["yaw180"].fn(scan, rng)[1]
+    np.testing.assert_allclose(A[:3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-15)
+    out = PERTURBATIONS["fov180"].fn(scan, rng)[0]
+    assert len(out) == int((scan[:, 0] >= 0).sum())
+    A = yaw_perturbation(90).fn(scan, rng)[1]
+    np.testing.assert_allclose(A[:2, :2], [[0.0, -1.0], [1.0, 0.0]], atol=1e-15)
+
+
+def test_perturbation_records_are_frozen():
+    pert = FramePerturbation(get_perturbation("random_yaw"))
+    assert pert.seed == 0  # the documented default
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pert.seed = 1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pert.perturbation.name = "other"
+
+
+def test_each_frame_gets_its_own_draw():
+    """Frames are keyed by their full timestamp: NCLT's microsecond stamps, 126 us apart or a
+    second apart, draw different yaws; the same stamp, the same yaw."""
+    pert = FramePerturbation(get_perturbation("random_yaw"), seed=3)
+    stamps = [1326030975726043, 1326030975726043 + 126, 1326030976726043]
+    yaws = [pert.frame(Frame("seq", t, np.eye(4), "unused")).pose_44[0, 1] for t in stamps]
+    assert len(set(yaws)) == len(yaws)
+    again = pert.frame(Frame("seq", stamps[0], np.eye(4), "unused")).pose_44[0, 1]
+    assert again == yaws[0]
