@@ -3,7 +3,11 @@ suite over pytest-xdist workers (`tools/test.sh` runs two)."""
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -60,9 +64,41 @@ def convergence_run(tmp_path_factory):
     return root, run_seed(root, SEEDS[0])
 
 
+@contextmanager
+def _exclusive(lock_path: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``lock_path`` (shared by every xdist worker of the run)."""
+    with open(lock_path, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@pytest.fixture(scope="session")
+def trend_variants(tmp_path_factory) -> dict[str, Path]:
+    """The Cartesian + TRR and ST + mean-loss checkpoints of the ablation trend test, trained
+    once per run. Under xdist they live in the run's shared temporary folder: the worker that
+    asks first trains them (its own test does, beside the worker that trains the convergence
+    run), and the trend test's worker waits on the lock and reads them."""
+    from leader.io import atomic_write_text
+    from tests.test_ablate import train_trend_variants
+
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    out, done = shared / "trend-variants", shared / "trend-variants.json"
+    with _exclusive(shared / "trend-variants.lock"):
+        if not done.is_file():
+            paths = train_trend_variants(out)
+            atomic_write_text(done, json.dumps({k: str(v) for k, v in paths.items()}))
+    return {k: Path(v) for k, v in json.loads(done.read_text()).items()}
+
+
 # --- pytest-xdist: two workers on two cores (tools/test.sh) ---
 
-SHARED_RUN_GROUP = "convergence"  # tests that use the session-trained convergence run
+# Tests that share a session-trained run, by the fixture that trains it: each group runs on one
+# worker, so the run is trained once, and the two runs train side by side.
+SHARED_RUN_GROUPS = {"convergence_run": "convergence", "trend_variants": "trend-variants"}
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -79,10 +115,15 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Tests that share the convergence run go to one worker, so it is trained once."""
+    """Each test that uses a shared run joins the group of the first such fixture it uses;
+    tests that need both runs go last, so their worker first runs what needs only its own."""
     for item in items:
-        if "convergence_run" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.xdist_group(SHARED_RUN_GROUP))
+        names = getattr(item, "fixturenames", ())
+        group = next((g for f, g in SHARED_RUN_GROUPS.items() if f in names), None)
+        if group:
+            item.add_marker(pytest.mark.xdist_group(group))
+    items.sort(key=lambda item: all(f in getattr(item, "fixturenames", ())
+                                    for f in SHARED_RUN_GROUPS))
 
 
 @pytest.hookimpl(optionalhook=True)

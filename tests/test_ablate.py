@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,9 +223,34 @@ def test_ablate_writes_every_table_and_reuses_its_runs(tiny_dataset, tmp_path):
 #   Q2 < Q3 < Q4 and Q1 < Q3 are asserted;
 #   quartile poses: the top quartile below the bottom one on every seed (0.87-1.47 against
 #   3.45-5.53), the order between them varies.
+# On one torch thread (tools/test.sh's xdist workers; Intel sandbox, 2026-12-21, seeds 20 / 21):
+#   ST + TRR 0.821 / 0.727 m, random yaw equal; Cartesian random yaw 9.03 / 6.80 m (11x / 9.4x);
+#   mean loss 0.885 / 0.765 m (TRR 0.93x / 0.95x); quartile scene errors 2.38, 2.04, 7.17,
+#   13.62 / 1.96, 3.10, 5.63, 9.91; quartile poses 1.32 .. 2.85 / 0.84 .. 3.57: all hold.
 YAW_RATIO = 3.0  # the issue's acceptance: w/o ST, random yaw costs >= 3x the error with ST
 YAW_TOLERANCE = 0.10  # with ST, random yaw within 10 % of the normal error (measured: equal)
 MEAN_LOSS_SLACK = 1.2  # TRR error <= this x the mean loss's (measured 0.75x-1.51x)
+
+
+def trend_setting() -> StudySetting:
+    """The quick setting on the convergence test's stretch (its run is the ST + TRR variant)."""
+    from tests.test_convergence import FIRST, TRAIN_RUN
+
+    return replace(QUICK, train_sequence=TRAIN_RUN, first=FIRST)
+
+
+TRAINED_HERE = ("cart-trr", "st-mean")  # the trend variants the convergence run is not
+
+
+def train_trend_variants(out: Path) -> dict[str, Path]:
+    """Generate world 0 into ``out`` and train the other two trend variants there (the
+    generator is deterministic, so this is the convergence run's world, frame for frame)."""
+    from synth.output.generate import generate, make_config
+
+    generate(make_config("nclt-tiny", 0), out / "data", progress=False)
+    data = select_data(load_spec("synthetic-nclt"), out / "data", trend_setting())
+    ctx = AblationContext(data, trend_setting(), out, progress=False)
+    return {variant: ctx.checkpoint(variant) for variant in TRAINED_HERE}
 
 
 def _shared_checkpoint(root):
@@ -235,16 +261,32 @@ def _shared_checkpoint(root):
 
 
 @pytest.mark.slow
-def test_the_papers_trends_hold_on_the_quick_setting(convergence_run, tmp_path):
+def test_the_trend_variants_are_the_ones_asked_for(trend_variants):
+    """Trained beside the convergence run (tests/conftest.py): each on its grid, with its loss."""
+    from leader.checkpoint import load_checkpoint
+    from leader.eval.ablate.variants import VARIANTS
+
+    assert sorted(trend_variants) == sorted(TRAINED_HERE)
+    for name, path in trend_variants.items():
+        ckpt = load_checkpoint(path)
+        assert ckpt.extra["train"]["loss"] == VARIANTS[name].loss
+        assert ckpt.preprocess.projection.grid == VARIANTS[name].grid
+
+
+@pytest.mark.slow
+def test_the_papers_trends_hold_on_the_quick_setting(convergence_run, trend_variants,
+                                                     tmp_path):
     from leader.eval.ablate.trends import measure_trends
-    from tests.test_convergence import FIRST, TRAIN_RUN
 
     root, run = convergence_run
-    setting = replace(QUICK, train_sequence=TRAIN_RUN, first=FIRST)
+    setting = trend_setting()
     data = select_data(run.spec, root / "data", setting)
     assert [f.timestamp for f in data.test_frames] == [f.timestamp for f in run.held_out]
     ctx = AblationContext(data, setting, tmp_path, progress=False)
-    ctx.use_checkpoint("st-trr", _shared_checkpoint(root))  # checked: trained as st-trr
+    # each checked: trained as that variant of this setting (recipe, preprocessing, centre)
+    ctx.use_checkpoint("st-trr", _shared_checkpoint(root))
+    for variant, path in trend_variants.items():
+        ctx.use_checkpoint(variant, path)
     t = measure_trends(ctx)
     print(t)
     assert t.cart_random_yaw_m >= YAW_RATIO * t.st_random_yaw_m, t

@@ -53,6 +53,9 @@ MEASURED = {  # seed: trained, one-epoch control, fed-a-fixed-scan control
     23: ((1.208, 3.51), (9.59, 115.6), (10.03, 90.0)),
 }
 MEASURED_BASELINE = (5.00, 89.9)  # the same for every seed
+# tools/test.sh runs this on one torch thread (an xdist worker), which sums in another order:
+# on the Intel sandbox, 2026-12-21, OMP_NUM_THREADS=1 measure_convergence.py --seeds 20 21 22
+# gave 0.821 / 0.727 / 0.964 m, 1.62 / 1.75 / 2.00 deg, controls 8.2-13.9 m (BENCHMARKS.md).
 # 1.24x the worst seed's position error (1.5 m is also BASELINE_FRACTION of the baseline) and
 # 1.4x its rotation error; the controls are 4x or more beyond the position bound.
 MAX_MEAN_M, MAX_MEAN_DEG = 1.5, 5.0

@@ -4,6 +4,7 @@ nothing in a run that fits."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import itertools
 import math
 
@@ -15,7 +16,7 @@ from hypothesis import strategies as st
 from leader.errors import ConfigError
 from leader.train import train
 from leader.train.budget import TimeBudget
-from leader.train.schedule import CosineTimeline, cosine_factor
+from leader.train.schedule import CosineTimeline, cosine_factor, make_schedule
 from leader.train.trainer import TrainExtras
 from tests.test_train import PRE, _config, samples  # noqa: F401  (samples: a fixture)
 
@@ -47,8 +48,28 @@ def test_a_moved_end_keeps_the_rate_and_reaches_the_final_rate_there(total, warm
     assert after[0] == before[-1]  # the rate of the step the end moved at is kept
     assert all(b <= a + 1e-15 for a, b in itertools.pairwise(after))  # still falls
     assert after[-1] == pytest.approx(0.1, abs=1e-12)  # the final rate at the new end
+    assert after[-2] > 0.1 + 1e-12 or end == at + 1  # and not before it
     # and it falls faster than the plain cosine would from there
     assert after[-2] < cosine_factor(end - 1, total, warmup, 0.1) or end == at + 1
+
+
+def test_the_step_schedule_decays_once_per_epoch():
+    param = torch.zeros(1, requires_grad=True)
+    opt = torch.optim.SGD([param], lr=1.0)
+    sched = make_schedule("step", opt, gamma=0.5, total_steps=10, warmup_steps=0,
+                          final_ratio=0.0)
+    assert sched.per == "epoch" and sched.timeline is None
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sched.per = "step"
+    lrs = []
+    for _ in range(3):  # one scheduler step per epoch
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.scheduler.step()
+    assert lrs == [1.0, 0.5, 0.25]
+    with pytest.raises(ConfigError, match="schedule"):
+        make_schedule("linear", opt, gamma=0.5, total_steps=10, warmup_steps=0,
+                      final_ratio=0.0)
 
 
 class _Clock:
@@ -81,6 +102,14 @@ def test_the_budget_times_a_whole_epoch_after_the_first_then_fits_that_rate():
     assert reserved.last_step(14, 100) == 14 + 42 - 8
     with pytest.raises(ConfigError, match="time budget"):
         TimeBudget.from_now(0.0)
+    assert TimeBudget.from_now(0.5, _Clock()).deadline == 1.5  # any positive budget, from now
+    at_deadline = TimeBudget(2.0, _Clock())
+    assert at_deadline.last_step(1, 100) == 100  # t=1
+    assert at_deadline.last_step(2, 100) == 2  # t=2: the deadline itself stops, rate or none
+    one_step_epochs = TimeBudget(10.0, _Clock())
+    one_step_epochs.mark(1)  # t=1
+    one_step_epochs.mark(2)  # t=2
+    assert one_step_epochs.last_step(2, 100) == 2 + 3  # t=3: 2 s for the one step since t=1
 
 
 def _lrs(run_dir) -> list[float]:
