@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 from types import SimpleNamespace
@@ -35,6 +36,12 @@ def test_metrics_by_hand():
     assert ok.p99_rotation_deg == 3.0 and ok.p99_translation_m == 3.0
     assert ok.mean_xy_m == pytest.approx(2.4 / 3) and ok.median_xy_m == pytest.approx(0.3)
     assert ok.mean_yaw_deg == pytest.approx(2.0) and ok.median_yaw_deg == pytest.approx(1.5)
+    # a frame fails if either error is not finite; "under" a threshold is strict
+    half = compute_metrics([0.5, 2.0], [1.0, np.inf])
+    assert half.failures == 1 and half.mean_translation_m == 0.5
+    assert half.within_m["0.5"] == 0.0 and half.within_m["1"] == 0.5
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        half.frames = 3
 
 
 def test_planar_errors_by_hand():

@@ -86,3 +86,8 @@ def test_errors_name_the_field() -> None:
         unproject(np.zeros((1, 3)), 0.0)
     with pytest.raises(GeometryError, match="min_range"):
         range_filter(np.zeros((1, 3)), 5.0, 1.0)
+    # the bounds of 0 <= min < max: min 0 and a small max are fine; min == max and min < 0 not
+    np.testing.assert_array_equal(range_filter(np.array([[0.5, 0.0, 0.0]]), 0.0, 0.6), [True])
+    for low, high in ((2.0, 2.0), (-0.5, 3.0)):
+        with pytest.raises(GeometryError, match="min_range"):
+            range_filter(np.zeros((1, 3)), low, high)
