@@ -117,6 +117,10 @@ def test_points_are_checked() -> None:
 def test_skew_pose_error_and_projection_by_hand() -> None:
     v, w = np.array([1.0, -2.0, 0.5]), np.array([0.3, 4.0, -1.0])
     np.testing.assert_allclose(se3.skew(v) @ w, np.cross(v, w), atol=1e-15)
+    np.testing.assert_allclose(se3.axis_angle_to_matrix([0.0, 0.0, 1.0], 0.3), se3.rot_z(0.3),
+                               atol=1e-15)
+    np.testing.assert_allclose(se3.axis_angle_to_matrix([0.0, 1.0, 0.0], -2.0), se3.rot_y(-2.0),
+                               atol=1e-15)
     T_a = se3.make_pose(se3.rot_z(0.1), [1.0, 2.0, 3.0])
     T_b = se3.make_pose(se3.rot_z(0.1) @ se3.rot_x(np.deg2rad(2.0)), [4.0, 6.0, 3.0])
     t_err, r_err = se3.pose_error(T_a, T_b)
@@ -157,7 +161,7 @@ def test_random_rotations_and_poses() -> None:
     poses = [se3.random_pose(rng, translation_scale=3.0) for _ in range(400)]
     assert all(se3.is_rotation(T[:3, :3]) for T in poses)
     t = np.array([T[:3, 3] for T in poses])
-    assert np.std(t) == pytest.approx(3.0, rel=0.08)
+    assert np.std(t) == pytest.approx(3.0, rel=0.08)  # 4x the 2 % spread of a std of 1,200
     default = np.array([se3.random_pose(rng)[:3, 3] for _ in range(400)])
     assert np.std(default) == pytest.approx(10.0, rel=0.08)  # the default scale
 
@@ -172,3 +176,19 @@ def test_interpolation_by_hand() -> None:
     np.testing.assert_allclose(mid[:3, 3], [1.0, 2.0, -3.0], atol=1e-15)
     quarter = se3.interpolate_pose(np.eye(4), se3.make_pose(se3.rot_x(1.0), np.zeros(3)), 0.25)
     np.testing.assert_allclose(quarter[:3, :3], se3.rot_x(0.25), atol=1e-12)
+
+
+def test_interpolation_between_equal_rotations_moves_only_the_translation() -> None:
+    R = _rotation(2)  # its quaternion's dot with itself rounds to 1 + 2e-16 (arccos needs a clip)
+    T_a, T_b = se3.make_pose(R, [0.0, 0.0, 0.0]), se3.make_pose(R, [10.0, 0.0, -5.0])
+    got = se3.interpolate_pose(T_a, T_b, 0.3)
+    np.testing.assert_allclose(got[:3, :3], R, atol=1e-12)
+    np.testing.assert_allclose(got[:3, 3], [3.0, 0.0, -1.5], atol=1e-15)
+
+
+def test_exp_of_tiny_angles_keeps_its_relative_accuracy() -> None:
+    """Below 1e-4 rad the series replaces sin(t) / t: the antisymmetric part a [w]x keeps a
+    relative error of 1e-12 (the next series term is t^4 / 120, 1e-18 here)."""
+    w = np.array([3e-5, -6e-5, 6e-5])  # 9e-5 rad
+    R, want = se3.so3_exp(w[None])[0], Rotation.from_rotvec(w).as_matrix()
+    np.testing.assert_allclose((R - R.T) / 2, (want - want.T) / 2, rtol=1e-12, atol=0)

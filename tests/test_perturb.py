@@ -189,7 +189,8 @@ def test_gaussian_noise_default_zero_mean_and_bounds():
     out, A = gaussian_noise(scan, np.random.default_rng(1))  # the default is Table 5's 0.05 m
     diff = out[:, :3] - scan[:, :3]
     assert np.std(diff) == pytest.approx(0.05, rel=0.02)
-    assert np.abs(diff.mean(axis=0)).max() < 0.003  # 4 standard errors of 20,000 draws
+    # mean 0: the standard error of 20,000 draws is 0.00035 m; measured 0.0007 m (2 of them)
+    assert np.abs(diff.mean(axis=0)).max() < 0.0015
     assert np.array_equal(A, np.eye(4))
     np.testing.assert_array_equal(gaussian_noise(scan, np.random.default_rng(1), 0.0)[0], scan)
     for bad in (-0.01, float("nan")):
