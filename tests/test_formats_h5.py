@@ -3,6 +3,8 @@ plain text parsing, not with the readers under test)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import h5py
 import numpy as np
 import pytest
@@ -184,3 +186,28 @@ def test_pose_stats_reads_the_published_style_and_rejects_bad_files(tmp_path):
     path.write_text("1 2 3\n1 -2 3\n")
     with pytest.raises(FormatError, match=r"row 2 \(std\): expected non-negative"):
         pose_stats.read_pose_stats(path)
+
+
+@pytest.mark.parametrize("layout", ["sgloc", "qeoxford"])
+def test_readers_return_proper_rotations_by_default(tmp_path, layout):
+    # A stored rotation a few 1e-6 off orthonormal (float32 storage leaves ~2e-7): inside the
+    # tolerance, and projected onto SO(3) unless the caller asks for the stored values.
+    ts, poses = utm_poses(3, seed=9)
+    path = tmp_path / f"{layout}.h5"
+    ground_truth_h5.write_pose_h5(path, ts, poses, layout)
+    with h5py.File(path, "r+") as handle:
+        rows = handle["poses"][()]
+        rows[1, 0] *= 1 + 4e-6  # R[0, 0] in both layouts
+        handle["poses"][...] = rows
+    read = {"sgloc": ground_truth_h5.read_sgloc_h5, "qeoxford": ground_truth_h5.read_qeoxford_h5}
+    _, got = read[layout](path)
+    assert base.rotation_errors(got[:, :3, :3]).max() < 1e-12
+    _, stored = read[layout](path, orthonormalize=False)
+    assert base.rotation_errors(stored[1:2, :3, :3])[0] > 1e-6
+    _, default = ground_truth_h5.read_pose_h5(path, layout)
+    np.testing.assert_array_equal(default, got)
+
+
+def test_pose_layouts_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ground_truth_h5.LAYOUTS["sgloc"].dtype = "<f4"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 import struct
 import zlib
 
@@ -296,3 +297,152 @@ def test_png_module_rejects_bad_images():
     assert png.decode_gray8(buf.getvalue()).tolist() == [[9, 9, 9], [9, 9, 9]]
     with pytest.raises(FormatError, match="image data"):
         png.decode_gray8(buf.getvalue()[:40])
+
+
+# --- every check on its own (mutation round five) -----------------------------------------------
+
+PUBLISHED_EXTRINSICS = {  # the SDK's extrinsics files (x y z m, roll pitch yaw rad)
+    "velodyne_left": (-0.60072, -0.34077, -0.26837, -0.0053948, -0.041998, -3.1337),
+    "velodyne_right": (-0.61153, 0.55676, -0.27023, 0.0027052, -0.041999, -3.1357),
+    "ins": (-1.7132, 0.1181, 1.1948, -0.0125, 0.0400, 0.0050),
+}
+
+
+def test_published_extrinsics_of_every_sensor():
+    assert oxford.EXTRINSICS_XYZRPY == PUBLISHED_EXTRINSICS
+    for name, xyzrpy in PUBLISHED_EXTRINSICS.items():
+        np.testing.assert_array_equal(oxford.extrinsic_pose(name), se3.pose_from_xyzrpy(*xyzrpy))
+    # The two lidars sit side by side behind the INS, both looking backwards (yaw ~ -pi).
+    left, right = (oxford.extrinsic_pose(n) for n in ("velodyne_left", "velodyne_right"))
+    assert left[1, 3] < 0 < right[1, 3]
+    assert left[0, 0] < -0.99 and right[0, 0] < -0.99
+
+
+@pytest.mark.parametrize("points, refl, what", [
+    (np.zeros((3, 2)), np.zeros(3), "shapes (3, 2) and (3,)"),  # points not (N, 3)
+    (np.zeros(3), np.zeros(3), "shapes (3,) and (3,)"),  # points not 2-D
+    (np.zeros((3, 3)), np.zeros(2), "shapes (3, 3) and (2,)"),  # one reflectance short
+])
+def test_bin_writer_rejects_each_bad_shape(tmp_path, points, refl, what):
+    path = tmp_path / "1.bin"
+    with pytest.raises(FormatError, match=rf"1\.bin: points/reflectance: .*got {re.escape(what)}"):
+        oxford.write_velodyne_bin(path, points, refl)
+    assert not path.exists()
+
+
+@pytest.mark.parametrize("bad", ["points", "reflectance"])
+def test_bin_writer_rejects_a_nan_in_either_array(tmp_path, bad):
+    pts, refl = np.ones((4, 3)), np.ones(4)
+    (pts if bad == "points" else refl)[1:2] = np.nan
+    with pytest.raises(FormatError, match="finite values"):
+        oxford.write_velodyne_bin(tmp_path / "1.bin", pts, refl)
+
+
+def test_png_range_limits_are_inclusive():
+    top = 65535 * 0.002  # the largest uint16 range: 131.07 m
+    assert abs(oxford.MAX_PNG_RANGE_M - 131.07) < 1e-12
+    img = oxford.encode_velodyne_png(np.array([[0.0, top]] * 32), np.zeros((32, 2)),
+                                     [0.0, 1.0], [1, 2])
+    r, _, _ = independent_fields(img)
+    np.testing.assert_allclose(r[:, 0], 0.0)  # 0 = no return, allowed
+    np.testing.assert_allclose(r[:, 1], top, atol=1e-12)  # no wrap at the top
+    for bad in (top + 0.001, -0.001):
+        with pytest.raises(FormatError, match="ranges: expected values in"):
+            oxford.encode_velodyne_png(np.full((32, 1), bad), np.zeros((32, 1)), [0.0], [0])
+
+
+@pytest.mark.parametrize("ranges", [np.zeros((31, 2)), np.zeros((32, 0)), np.zeros(32),
+                                    np.full((32, 2), np.nan)])
+def test_png_encoder_rejects_each_bad_range_array(ranges):
+    cols = max(ranges.shape[-1], 1) if ranges.ndim == 2 else 1
+    with pytest.raises(FormatError, match="ranges: expected finite"):
+        oxford.encode_velodyne_png(ranges, np.zeros(ranges.shape), np.zeros(cols), np.arange(cols))
+
+
+@pytest.mark.parametrize("azimuths, stamps", [
+    ([0.0], [1, 2]), ([0.0, 1.0, 2.0], [1, 2]), ([0.0, np.nan], [1, 2]),
+])
+def test_png_encoder_rejects_each_bad_column_array(azimuths, stamps):
+    with pytest.raises(FormatError, match=r"azimuths/timestamps: expected finite \(2,\) arrays"):
+        oxford.encode_velodyne_png(np.ones((32, 2)), np.zeros((32, 2)), azimuths, stamps)
+
+
+def test_png_row_angles_are_read_only():
+    assert not oxford.PNG_ROW_ANGLES_RAD.flags.writeable
+    with pytest.raises(ValueError):
+        oxford.PNG_ROW_ANGLES_RAD[0] = 0.0
+
+
+def test_png_rays_follow_the_head_when_given_its_spin_rate():
+    az = np.array([0.0, 1.0, 4.0])
+    e = oxford.PNG_ROW_ANGLES_RAD[:, None]
+    want = np.stack([np.sin(az) * np.cos(e), -np.cos(az) * np.cos(e),
+                     np.broadcast_to(np.sin(e), (32, 3))], axis=-1)
+    np.testing.assert_allclose(oxford.png_ray_directions(az), want, atol=1e-15)  # the SDK
+    rate = 20.0
+    got = oxford.png_ray_directions(az, rate)
+    # Laser k fires k * 1.152 us after the column's first: the head has turned on by then.
+    turn_r = 2 * np.pi * rate * hdl32e.FIRING_OFFSETS_S_BY_LASER_ID[oxford.PNG_ROW_LASER_IDS]
+    assert turn_r.max() == pytest.approx(2 * np.pi * rate * 31 * 1.152e-6, rel=1e-9)
+    a = az[None, :] + turn_r[:, None]
+    want_turned = np.stack([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e),
+                            np.broadcast_to(np.sin(e), a.shape)], axis=-1)
+    np.testing.assert_allclose(got, want_turned, atol=1e-15)
+    assert np.abs(got - want).max() > 1e-3  # the turn is visible, not rounding
+
+
+def test_png_points_drop_ranges_at_the_minimum_and_check_shapes():
+    ranges = np.full((32, 2), 5.0)
+    ranges[0, 0] = hdl32e.MIN_RANGE_M  # exactly the minimum: not a return
+    ranges[1, 1] = hdl32e.MIN_RANGE_M + 1e-9
+    scan = oxford.png_to_points(ranges, np.zeros((32, 2)), [0.0, 1.0])
+    assert len(scan.points) == 63
+    with pytest.raises(FormatError, match="ranges/intensities"):
+        oxford.png_to_points(np.ones((32, 3)), np.zeros((32, 3)), [0.0, 1.0])
+    with pytest.raises(FormatError, match="ranges/intensities"):
+        oxford.png_to_points(np.ones((32, 2)), np.zeros((32, 3)), [0.0, 1.0])
+
+
+def test_ins_csv_of_no_rows_and_a_nan_in_the_first_pose_column(tmp_path):
+    path = tmp_path / "ins.csv"
+    path.write_text(",".join(oxford.INS_COLUMNS) + "\n")
+    ins = oxford.read_ins_csv(path)
+    assert ins.timestamps.shape == (0,) and ins.poses.shape == (0, 4, 4) and ins.status == ()
+    path.write_text(",".join(oxford.INS_COLUMNS) + "\n"
+                    "1,OK,0,0,0,nan,620000.25,-110,30U,0,0,0,0.1,0.2,0.3\n")
+    with pytest.raises(FormatError, match=r"ins\.csv: .*finite"):
+        oxford.read_ins_csv(path)
+
+
+@pytest.mark.parametrize("extra", [
+    {"northing": np.zeros(3)}, {"roll": np.zeros(3)}, {"utm_zone": np.zeros(3)},  # not fillable
+    {"latitude": np.zeros(2)},  # fillable, one value short
+])
+def test_ins_writer_fills_only_the_columns_it_does_not_derive(tmp_path, extra):
+    ts, poses = utm_track(3, np.random.default_rng(1))
+    path = tmp_path / "ins.csv"
+    with pytest.raises(FormatError, match=r"extra\["):
+        oxford.write_ins_csv(path, ts, poses, extra=extra)
+    assert not path.exists()
+    for name in ("latitude", "longitude", "altitude", "velocity_north", "velocity_east",
+                 "velocity_down"):
+        oxford.write_ins_csv(path, ts, poses, extra={name: np.full(3, 2.5)})
+        with open(path, newline="") as handle:
+            assert {float(r[name]) for r in csv.DictReader(handle)} == {2.5}
+
+
+@pytest.mark.parametrize("values", [np.zeros(5), np.zeros((2, 3)), [0, 0, 0, 0, 0, np.inf]])
+def test_extrinsics_writer_rejects_each_bad_input(tmp_path, values):
+    path = tmp_path / "e.txt"
+    with pytest.raises(FormatError, match=r"e\.txt: xyzrpy: expected six finite numbers"):
+        oxford.write_extrinsics(path, values)
+    assert not path.exists()
+
+
+def test_extrinsics_path_and_round_trip(tmp_path):
+    path = oxford.extrinsics_path(tmp_path, "velodyne_right")
+    assert path == tmp_path / "extrinsics" / "velodyne_right.txt"
+    path.parent.mkdir()
+    oxford.write_extrinsics(path, PUBLISHED_EXTRINSICS["velodyne_right"])
+    np.testing.assert_array_equal(oxford.read_extrinsics(path),
+                                  oxford.extrinsic_pose("velodyne_right"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -22,7 +23,15 @@ from leader.geometry.se3 import (
     rot_z,
     transform,
 )
-from leader.preprocess import PreprocessConfig, preprocess_scan, scene_coordinate_targets
+from leader.geometry.voxelize import voxelize
+from leader.preprocess import (
+    PreprocessConfig,
+    filter_range,
+    preprocess_scan,
+    preprocess_turns,
+    scan_features,
+    scene_coordinate_targets,
+)
 from tests import scenes
 
 L = ProjectionConfig().azimuth_bins
@@ -227,3 +236,77 @@ def test_scene_coordinate_targets_at_utm_scale() -> None:
         scene_coordinate_targets(out.points_m3, T_gt, out.T_plane_44, [0.0, 1.0])
     with pytest.raises(GeometryError, match="local_points_m3"):
         scene_coordinate_targets(np.zeros((3, 2)), T_gt, out.T_plane_44, center)
+
+
+# ----------------------------------------------------------------------------- round five
+def test_turned_passes_keep_real_points_and_fold_the_turn_into_the_plane() -> None:
+    raw = _raw_scan(9)
+    config = PreprocessConfig()
+    turns = (0.0, 0.7, -2.1)
+    outs = preprocess_turns(raw, config, turns)
+    base = preprocess_scan(raw, config)
+    for name in ("coords_m3", "features_m3", "points_m3", "T_plane_44"):
+        np.testing.assert_array_equal(getattr(outs[0], name), getattr(base, name))
+    tree = cKDTree(raw[:, :3])
+    for angle, out in zip(turns, outs, strict=True):
+        R_44 = make_pose(rot_z(angle), np.zeros(3))
+        np.testing.assert_allclose(out.T_plane_44, R_44 @ base.T_plane_44, atol=1e-12)
+        # every kept point, taken back to the sensor frame, is a point of the raw scan
+        sensor_m3 = transform(invert(out.T_plane_44), out.points_m3)
+        dist, _ = tree.query(sensor_m3)
+        assert dist.max() < 1e-9
+        assert len(out.coords_m3) > 1000
+
+
+def test_a_scan_with_no_point_in_range_gives_no_voxels() -> None:
+    far = np.array([[200.0, 0.0, 0.0, 5.0], [0.2, 0.1, 0.0, 5.0], [0.0, -300.0, 1.0, 9.0]])
+    out = preprocess_scan(far, PreprocessConfig())
+    assert out.coords_m3.shape == (0, 3) and out.features_m3.shape == (0, 3)
+    assert out.n_input == 3 and out.n_in_range == 0 and not out.rectified
+
+
+def test_scan_features_default_to_the_cylindrical_grid() -> None:
+    raw = _raw_scan(10)
+    out = preprocess_scan(raw, PreprocessConfig(rectifier="none", phase_align=False))
+    pts_n3 = raw[:, :3][filter_range(raw[:, :3], ProjectionConfig())]
+    proj = project(pts_n3, ProjectionConfig().scale)
+    intensity_n = raw[filter_range(raw[:, :3], ProjectionConfig()), 3] / 255.0
+    grid = voxelize(proj, 0.2, L, "nearest", np.column_stack([intensity_n, pts_n3]))
+    np.testing.assert_array_equal(scan_features(grid, intensity_n), out.features_m3)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1.0 / 255.0, 3.0])
+def test_intensity_scale_may_be_zero_or_any_finite_positive(scale: float) -> None:
+    assert PreprocessConfig(intensity_scale=scale).intensity_scale == scale
+
+
+@pytest.mark.parametrize("scale", [-1e-3, math.inf, math.nan])
+def test_intensity_scale_must_be_finite_and_not_negative(scale: float) -> None:
+    with pytest.raises(ConfigError, match="intensity_scale: expected >= 0"):
+        PreprocessConfig(intensity_scale=scale)
+
+
+def test_phase_bins_divide_the_azimuth_bins() -> None:
+    assert PreprocessConfig(phase_bins=1).phase_bins == 1
+    cfg = PreprocessConfig(projection=ProjectionConfig(voxel_size=0.3, azimuth_bins=672))
+    assert math.degrees(cfg.phase_step_rad) == pytest.approx(16 * 360 / 672, abs=1e-12)
+    assert math.degrees(PreprocessConfig().phase_step_rad) == pytest.approx(5.625, abs=1e-12)
+    for bins in (0, -16, 24):  # 24 does not divide 1,024
+        with pytest.raises(ConfigError, match="phase_bins"):
+            PreprocessConfig(phase_bins=bins)
+
+
+def test_preprocessing_records_are_frozen() -> None:
+    out = preprocess_scan(_raw_scan(11), PreprocessConfig())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        out.rectified = False  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        PreprocessConfig().reduce = "mean"  # type: ignore[misc]
+
+
+def test_a_one_point_scan_is_phase_aligned_too() -> None:
+    config = PreprocessConfig(rectifier="none")
+    out = preprocess_scan(np.array([[10.0, 3.0, 0.5, 7.0]]), config)
+    azimuth = math.atan2(out.points_m3[0, 1], out.points_m3[0, 0]) % config.phase_step_rad
+    assert min(azimuth, config.phase_step_rad - azimuth) < 1e-12
+    assert not np.allclose(out.T_plane_44, np.eye(4))
