@@ -26,10 +26,8 @@ import numpy as np
 
 from leader.data.learning import preprocess_config_for
 from leader.data.sequence import split_frames
-from leader.data.stream import LoaderConfig
-from leader.demo import DemoConfig, _train_config
+from leader.demo import DemoConfig, train_demo_model
 from leader.eval.workflow import EvalConfig, evaluate_checkpoint
-from leader.train.workflow import DataConfig, train_on_dataset
 from synth.motion.runs import distance_to_training
 from synth.output.generate import generate, make_config
 from synth.output.presets import DatasetPreset, dataset_preset
@@ -97,9 +95,14 @@ def main() -> None:
                     help="moved copies per training scan (default: the demo's)")
     ap.add_argument("--max-steps", type=int, default=0, help="0: the demo's (a smoke run: 8)")
     args = ap.parse_args()
+    if args.frame_rate < 1 or args.frame_rate != round(args.frame_rate):
+        raise SystemExit(f"--frame-rate: expected a whole number of Hz >= 1, got "
+                         f"{args.frame_rate}")
     demo = DemoConfig(seed=args.world, time_budget_s=0.0)
     if args.copies is not None:
         demo = replace(demo, augment=replace(demo.augment, copies=args.copies))
+    if args.max_steps:
+        demo = replace(demo, train=replace(demo.train, max_steps=args.max_steps))
     every_test = round(args.frame_rate)  # frames k * every_test lie on the 1 Hz grid
     tag = "" if args.frame_rate == 1.0 else f"-{args.frame_rate:g}hz"
 
@@ -115,14 +118,10 @@ def main() -> None:
 
     # Train the demo's recipe once, on the first variant.
     spec, root = specs[first], roots[first]
-    data = DataConfig(center_mode=demo.center_mode, augment=demo.augment)
-    preprocess = preprocess_config_for(spec, projection=demo.projection)
-    train_cfg = _train_config(demo, len(train_44))
-    if args.max_steps:
-        train_cfg = replace(train_cfg, max_steps=args.max_steps)
     run = f"train{args.world}{tag}" + ("" if args.copies is None else f"-copies{args.copies}")
-    result = train_on_dataset(spec, root, args.out / run, train_cfg, data,
-                              preprocess, progress=False, loader=LoaderConfig(workers=1))
+    result, _ = train_demo_model(demo, spec, root, args.out / run,
+                                 preprocess_config_for(spec, projection=demo.projection),
+                                 progress=False)
 
     rows = []
     for v in variants:

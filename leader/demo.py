@@ -22,7 +22,7 @@ from leader.data.specs import DatasetSpec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.preprocess import PreprocessConfig
-from leader.train import CPU_RECIPE, TrainConfig
+from leader.train import CPU_RECIPE, TrainConfig, TrainResult
 from leader.train.budget import TimeBudget
 
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train and .augment
@@ -141,25 +141,19 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     """Run every step into ``out_dir`` (each resumes from what is already there)."""
     from leader.data.learning import preprocess_config_for
     from leader.data.sequence import split_frames
-    from leader.data.stream import LoaderConfig
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
     from leader.eval.yaw import yaw_study
     from leader.relocalizer import InferenceConfig, Relocalizer
-    from leader.train.workflow import DataConfig, train_on_dataset
 
     out = Path(out_dir)
     t0 = time.perf_counter()
     root = out / "data"
     sequences, spec = _generate(cfg, root)  # an Oxford-layout preset is read as Oxford
     t1 = time.perf_counter()
-    data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
-                      fresh_copy_prob=cfg.fresh_copies)
     preprocess = preprocess_config_for(spec, projection=cfg.projection)
-    train_cfg = _train_config(cfg, len(split_frames(spec, root, "train")))
     budget = training_budget(cfg, len(split_frames(spec, root, "test", cfg.every_test)), t0)
-    # one worker: the training step already uses both cores of the machine the demo targets
-    result = train_on_dataset(spec, root, out / "train", train_cfg, data, preprocess,
-                              progress=progress, loader=LoaderConfig(workers=1), budget=budget)
+    result, train_cfg = train_demo_model(cfg, spec, root, out / "train", preprocess,
+                                         budget=budget, progress=progress)
     t2 = time.perf_counter()
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
                                  EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes),
@@ -196,6 +190,23 @@ def _steps_text(train: dict) -> str:
     if train["steps"] >= planned:
         return f"{train['steps']} steps"
     return f"{train['steps']} steps (of {planned}: the rest did not fit the time budget)"
+
+
+def train_demo_model(cfg: DemoConfig, spec: DatasetSpec, root: Path, out_dir: Path,
+                     preprocess: PreprocessConfig, *, budget: TimeBudget | None = None,
+                     progress: bool = True) -> tuple[TrainResult, TrainConfig]:
+    """Train the demo's recipe on the training split of ``root``; (result, the config run)."""
+    from leader.data.sequence import split_frames
+    from leader.data.stream import LoaderConfig
+    from leader.train.workflow import DataConfig, train_on_dataset
+
+    data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
+                      fresh_copy_prob=cfg.fresh_copies)
+    train_cfg = _train_config(cfg, len(split_frames(spec, root, "train")))
+    # one worker: the training step already uses both cores of the machine the demo targets
+    result = train_on_dataset(spec, root, out_dir, train_cfg, data, preprocess,
+                              progress=progress, loader=LoaderConfig(workers=1), budget=budget)
+    return result, train_cfg
 
 
 def _train_config(cfg: DemoConfig, num_frames: int) -> TrainConfig:

@@ -84,7 +84,6 @@ def test_phase_offset_by_hand() -> None:
     want_rad = math.fmod(2 * math.pi + a, 0.3)
     assert phase_offset([[math.cos(a), math.sin(a), 0.0]], 0.3) == pytest.approx(want_rad,
                                                                                  abs=1e-12)
-    assert want_rad == pytest.approx(0.0 + (2 * math.pi + a) - 20 * 0.3, abs=1e-12)
 
 
 @pytest.mark.parametrize("step", [0.0, -STEP, float("nan")])

@@ -268,10 +268,11 @@ def test_a_scan_with_no_point_in_range_gives_no_voxels() -> None:
 def test_scan_features_default_to_the_cylindrical_grid() -> None:
     raw = _raw_scan(10)
     out = preprocess_scan(raw, PreprocessConfig(rectifier="none", phase_align=False))
-    pts_n3 = raw[:, :3][filter_range(raw[:, :3], ProjectionConfig())]
-    proj = project(pts_n3, ProjectionConfig().scale)
-    intensity_n = raw[filter_range(raw[:, :3], ProjectionConfig()), 3] / 255.0
-    grid = voxelize(proj, 0.2, L, "nearest", np.column_stack([intensity_n, pts_n3]))
+    p = ProjectionConfig()
+    keep = filter_range(raw[:, :3], p)
+    pts_n3, intensity_n = raw[keep, :3], raw[keep, 3] / 255.0
+    grid = voxelize(project(pts_n3, p.scale), p.voxel_size, p.azimuth_bins, "nearest",
+                    np.column_stack([intensity_n, pts_n3]))
     np.testing.assert_array_equal(scan_features(grid, intensity_n), out.features_m3)
 
 
