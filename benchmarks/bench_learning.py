@@ -8,7 +8,7 @@ test and a profile of the training step.
 
 ``DIR`` is a dataset written by ``leader synth`` (e.g. ``--preset nclt-tiny``). Every rung of
 the ladder trains the demo recipe (``leader.demo.DemoConfig``, on its voxel grid unless
-``--paper-grid``) on 1, 8 or all (0) training
+``--paper-grid``, without the ground unless ``--keep-ground``) on 1, 8 or all (0) training
 scans and reports, every ``--every`` steps, the median scene-coordinate error of all encoder
 output voxels and of the reliable half (eq. selection) on those scans and on the test run, in
 eval mode, against steps and against training seconds (evaluation time excluded).
@@ -35,10 +35,10 @@ import torch
 
 from leader.config import ProjectionConfig
 from leader.data.batch import batch_samples
-from leader.data.learning import prepare_samples, preprocess_config_for, scene_center
+from leader.data.learning import prepare_samples, scene_center
 from leader.data.sequence import split_frames
 from leader.data.specs import load_spec
-from leader.demo import DemoConfig
+from leader.demo import DemoConfig, demo_preprocess
 from leader.eval.scene import median_errors, scene_errors
 from leader.train.schedule import make_schedule
 from leader.train.step import batch_loss
@@ -53,7 +53,7 @@ def _step(model, samples: list, loss: str, spaces: list | None = None) -> torch.
 
 def _data(root: Path, cache: Path, cfg: DemoConfig):
     spec = load_spec("synthetic-nclt")
-    pre = preprocess_config_for(spec, projection=cfg.projection)
+    pre = demo_preprocess(cfg, spec)
     frames = split_frames(spec, root, "train")
     center = scene_center(np.stack([f.pose_44 for f in frames]), pre.projection.max_range,
                           cfg.center_mode)
@@ -237,10 +237,13 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3, help="headfit: peak learning rate")
     ap.add_argument("--paper-grid", action="store_true",
                     help="the paper's 0.2 m / 1,024-bin grid instead of the demo's")
+    ap.add_argument("--keep-ground", action="store_true",
+                    help="keep the ground points (the paper's input; the demo cuts them)")
     args = ap.parse_args()
     args.rungs = [int(v) for v in args.rungs.split(",")]
     args.cache = args.cache or args.root / ".bench_cache"
     cfg = DemoConfig(projection=ProjectionConfig()) if args.paper_grid else DemoConfig()
+    cfg = replace(cfg, ground_clearance=None) if args.keep_ground else cfg
     if args.what == "headfit" and args.checkpoint is None:
         ap.error("headfit needs --checkpoint")
     {"ladder": ladder, "lrrange": lr_range, "profile": profile,

@@ -1,6 +1,6 @@
 """The spread over training seeds that sets the bounds of tests/test_convergence.py.
 
-    python benchmarks/measure_convergence.py [--seeds 20 21 22] [--world W]
+    python benchmarks/measure_convergence.py [--seeds 20 21 22] [--world W] [--ground-clearance M]
 
 Runs the test's own pipeline (same data, steps, recipe) once per seed and prints, per seed, the
 held-out metrics of the trained model, of the one-epoch control and of the input-ignoring
@@ -38,13 +38,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     parser.add_argument("--world", type=int, default=0, help="nclt-tiny world seed")
+    parser.add_argument("--ground-clearance", type=float, default=None,
+                        help="drop the points this many m above the ground (the demo's cut; "
+                             "the test keeps every point)")
     args = parser.parse_args()
     print("| seed / model | mean m | median m | mean deg | failures | meets bounds |")
     print("| --- | ---: | ---: | ---: | ---: | :---: |")
     with tempfile.TemporaryDirectory() as tmp:
         for seed in args.seeds:
             t0 = time.perf_counter()
-            run = run_seed(Path(tmp), seed, args.world)
+            run = run_seed(Path(tmp), seed, args.world, args.ground_clearance)
             base = baseline(run.train_frames, run.held_out)
             print(f"world {args.world}: {len(run.held_out)} held-out frames", flush=True)
             models = {"trained": run.trained, "one epoch": run.one_epoch,

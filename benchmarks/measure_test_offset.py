@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from leader.data.learning import preprocess_config_for
 from leader.data.sequence import split_frames
-from leader.demo import DemoConfig, train_demo_model
+from leader.demo import DemoConfig, demo_preprocess, train_demo_model
 from leader.eval.workflow import EvalConfig, evaluate_checkpoint
 from synth.motion.runs import distance_to_training
 from synth.output.generate import generate, make_config
@@ -120,8 +119,7 @@ def main() -> None:
     spec, root = specs[first], roots[first]
     run = f"train{args.world}{tag}" + ("" if args.copies is None else f"-copies{args.copies}")
     result, _ = train_demo_model(demo, spec, root, args.out / run,
-                                 preprocess_config_for(spec, projection=demo.projection),
-                                 progress=False)
+                                 demo_preprocess(demo, spec), progress=False)
 
     rows = []
     for v in variants:

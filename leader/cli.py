@@ -203,6 +203,10 @@ def train_command(
     azimuth_bins: Annotated[int, typer.Option(
         help="Azimuth bins L_x (paper: 1024), a multiple of the 16-bin phase step.",
         callback=_azimuth_bins)] = 1024,
+    ground_clearance: Annotated[float | None, typer.Option(
+        help="Drop the points at most this many m above the fitted ground (default: keep "
+             "every point, as the paper does; the demo's is 0.25).", show_default=False)
+    ] = None,
     augment_copies: Annotated[int, typer.Option(
         help="Copies of each scan from a sensor turned by a random yaw and moved a little "
              "(--augment-xy-sigma, --augment-z-sigma).", min=0)] = 0,
@@ -256,7 +260,7 @@ def train_command(
                          coordinate_scale=coordinate_scale, device=device, max_steps=max_steps,
                          precision=precision.value, grad_clip=grad_clip)
     pre = preprocess_config_for(spec, rectifier=rectifier.value, projection=ProjectionConfig(
-        voxel_size=voxel_size, azimuth_bins=azimuth_bins))
+        voxel_size=voxel_size, azimuth_bins=azimuth_bins), ground_clearance=ground_clearance)
     data = DataConfig(every=every, center_mode=center.value,
                       augment=AugmentConfig(copies=augment_copies, xy_sigma_m=augment_xy_sigma,
                                             z_sigma_m=augment_z_sigma), stream=stream,
@@ -352,7 +356,7 @@ def demo(
     seed: int = 0,
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs of the tiny network (default: the whole epochs nearest to "
-             "the demo's 2,590 steps: 35 on nclt-tiny, 70 on oxford-tiny).",
+             "the demo's 4,040 steps: 54-55 on nclt-tiny, 109 on oxford-tiny).",
         min=1, show_default=False)] = None,
     voxel_size: Annotated[float | None, typer.Option(
         help="Voxel size, m (default: the demo's 0.3; the paper's is 0.2).",
@@ -369,12 +373,19 @@ def demo(
     time_budget: Annotated[float | None, typer.Option(
         help="Wall-clock budget of the whole demo, s: training ends early when the rest "
              "would not fit (default: 900; 0: none).", min=0.0, show_default=False)] = None,
+    ground_clearance: Annotated[float | None, typer.Option(
+        help="Drop the points at most this many m above the fitted ground (default: the "
+             "demo's 0.25; the paper keeps every point).", show_default=False)] = None,
+    keep_ground: Annotated[bool, typer.Option(
+        help="Keep every point, ground included, as the paper does.")] = False,
 ) -> None:
     """The CPU demo: synthetic data -> training -> evaluation -> yaw study -> report."""
     from dataclasses import replace
 
     from leader.demo import DemoConfig, run_demo
 
+    if keep_ground and ground_clearance is not None:
+        raise typer.BadParameter("give --keep-ground or --ground-clearance, not both")
     base = DemoConfig()
     grid = base.projection
     projection = replace(grid, voxel_size=voxel_size or grid.voxel_size,
@@ -386,6 +397,8 @@ def demo(
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
                   augment=augment,
+                  ground_clearance=None if keep_ground else (
+                      base.ground_clearance if ground_clearance is None else ground_clearance),
                   time_budget_s=base.time_budget_s if time_budget is None else time_budget)
     summary = run_demo(out, cfg)
     console.print(f"report: {out / 'report.md'} ({summary['seconds']['total']:.0f} s)")

@@ -25,11 +25,12 @@ from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig, TrainResult
 from leader.train.budget import TimeBudget
 
-DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=35)  # see DemoConfig.train and .augment
+DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=55)  # see DemoConfig.train and .augment
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 DEMO_AUGMENT = AugmentConfig(copies=1, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
-DEMO_TRAIN_STEPS = 2590  # see DemoConfig.train_steps
+DEMO_GROUND_CLEARANCE = 0.25  # see DemoConfig.ground_clearance
+DEMO_TRAIN_STEPS = 4040  # see DemoConfig.train_steps
 
 
 def demo_epochs(num_samples: int, batch_size: int, train_steps: int) -> int:
@@ -54,15 +55,16 @@ class DemoConfig:
     # (tests, `ablate --quick`) keep 3e-3. More steps keep paying (75 epochs: 0.76 / 1.06 m
     # median against 1.18 / 1.76 m on the seed-0 world) but take ~930 s on the paper's grid; 70
     # epochs on the coarser grid below fit in 15 minutes. 80 were a wash over the three demo
-    # worlds (average median 0.924 against 0.921 m). 35 epochs over twice the samples (one moved
-    # copy per scan, below) are the same 2,590 steps.
+    # worlds (average median 0.924 against 0.921 m). Without the ground (ground_clearance
+    # below) a step takes 0.6x the time, so the demo trains 4,040 steps instead of 2,590 in
+    # about the time those took: 55 epochs over twice the samples (one moved copy per scan).
     train: TrainConfig = DEMO_RECIPE
     # The training budget in steps, not epochs: the demo's time is set by its steps, and a
     # preset's training split may hold any number of frames. Training runs the whole epochs
-    # nearest to it (35 on nclt-tiny's 144-150 frames with their copies, 70 on oxford-tiny's 74:
-    # 35 epochs there gave 2.22 m mean error, 70 gave 1.46 m in 609 s; BENCHMARKS.md, "Worlds
-    # the recipe was never tuned on"). 0: train.epochs. A slow machine runs fewer
-    # (time_budget_s below).
+    # nearest to it (54-56 on nclt-tiny's 144-150 frames with their copies, 109 on oxford-tiny's
+    # 74; with the ground and 2,590 steps, 35 epochs there gave 2.22 m mean error, 70 gave
+    # 1.46 m in 609 s; BENCHMARKS.md, "Worlds the recipe was never tuned on"). 0: train.epochs.
+    # A slow machine runs fewer (time_budget_s below).
     train_steps: int = DEMO_TRAIN_STEPS
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
@@ -88,6 +90,13 @@ class DemoConfig:
     # the median by 3 %. But on 2 cores it makes training 1.9-2.7x longer (BENCHMARKS.md), so
     # it is off by default.
     fresh_copies: float = DEMO_FRESH_COPIES
+    # Points at most this high above the fitted ground are dropped (PreprocessConfig.
+    # ground_clearance; None keeps them, as the paper does): a moved copy's ground rings are off
+    # centre by exactly its move, a shortcut no real scan has, and the ground is 57 % of the
+    # voxels. At equal steps the cut lowered the median error on worlds 0-2 from 0.84 / 1.17 /
+    # 0.45 m to 0.67 / 1.00 / 0.28 m, in 0.6x the step time; in the convergence test's setting
+    # the held-out mean error from 0.82 to 0.52 m over six runs (BENCHMARKS.md).
+    ground_clearance: float | None = DEMO_GROUND_CLEARANCE
     center_mode: str = "mean"
     every_test: int = 1
     # Encoder passes per scan at test time, turned by 0, 1/K, .. of the 5.625 deg stride and
@@ -106,6 +115,14 @@ class DemoConfig:
     # study, at 4 phase passes (scaled by phase_passes / 4): they took the time of 3.0-6.2
     # steps per frame on the two machine kinds (BENCHMARKS.md).
     eval_steps_per_frame: float = 6.5
+
+
+def demo_preprocess(cfg: DemoConfig, spec: DatasetSpec) -> PreprocessConfig:
+    """The dataset's preprocessing on the demo's grid, with the demo's ground cut."""
+    from leader.data.learning import preprocess_config_for
+
+    return preprocess_config_for(spec, projection=cfg.projection,
+                                 ground_clearance=cfg.ground_clearance)
 
 
 def training_budget(cfg: DemoConfig, test_frames: int, start: float) -> TimeBudget | None:
@@ -139,7 +156,6 @@ def _metrics_rows(metrics: dict[str, PoseMetrics]) -> list[str]:
 def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool = True
              ) -> dict:
     """Run every step into ``out_dir`` (each resumes from what is already there)."""
-    from leader.data.learning import preprocess_config_for
     from leader.data.sequence import split_frames
     from leader.eval.workflow import EvalConfig, evaluate_checkpoint
     from leader.eval.yaw import yaw_study
@@ -150,7 +166,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     root = out / "data"
     sequences, spec = _generate(cfg, root)  # an Oxford-layout preset is read as Oxford
     t1 = time.perf_counter()
-    preprocess = preprocess_config_for(spec, projection=cfg.projection)
+    preprocess = demo_preprocess(cfg, spec)
     budget = training_budget(cfg, len(split_frames(spec, root, "test", cfg.every_test)), t0)
     result, train_cfg = train_demo_model(cfg, spec, root, out / "train", preprocess,
                                          budget=budget, progress=progress)

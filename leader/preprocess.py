@@ -1,8 +1,8 @@
 """Scan preprocessing shared by training and inference (paper Sec. 3.2, Spatial Transformation).
 
-``preprocess_scan``: range filter -> ground rectification -> cylindrical projection (eq.
-geo_proj; or none, ``projection.grid = "cartesian"``, Table 3 "w/o ST") -> voxelization ->
-yaw-invariant features f_i = [y^v, z^v, I^v]. Training targets
+``preprocess_scan``: range filter -> ground rectification -> (optional) ground cut ->
+cylindrical projection (eq. geo_proj; or none, ``projection.grid = "cartesian"``, Table 3
+"w/o ST") -> voxelization -> yaw-invariant features f_i = [y^v, z^v, I^v]. Training targets
 and inference both start from its output, so the two cannot drift apart.
 
 Frames: ``points_m3`` are the kept points in the RECTIFIED sensor frame, p' = T_plane p.
@@ -44,6 +44,9 @@ class PreprocessConfig:
     # the whole pipeline is exactly yaw-equivariant for every angle, not only on the grid.
     phase_align: bool = True
     phase_bins: int = 16
+    # Drop the points at most this many metres above the fitted ground before projection
+    # (None keeps every point, as the paper does). See :func:`drop_ground` for why.
+    ground_clearance: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.projection, dict):  # from_dict(to_dict(config)) round trip
@@ -59,6 +62,12 @@ class PreprocessConfig:
         if self.phase_align and self.projection.grid != "cylindrical":
             raise ConfigError("phase_align: aligns the azimuth of the cylindrical grid; set "
                               f"phase_align=False with projection.grid={self.projection.grid!r}")
+        if self.ground_clearance is not None and not np.isfinite(self.ground_clearance):
+            raise ConfigError(f"ground_clearance: expected a finite height in m or None, "
+                              f"got {self.ground_clearance}")
+        if self.ground_clearance is not None and self.rectifier == "none":
+            raise ConfigError("ground_clearance: needs a rectifier that finds the ground "
+                              "(patchwork or height), got rectifier='none'")
         if self.phase_bins < 1 or self.projection.azimuth_bins % self.phase_bins:
             raise ConfigError(f"phase_bins / projection.azimuth_bins: expected azimuth bins "
                               f"that are a multiple of phase_bins={self.phase_bins}, got "
@@ -117,6 +126,25 @@ def rectify_scan(xyz_n3: F64, intensity_n: F64, config: PreprocessConfig) -> Rec
     return replace(rect, points_rect_n3=points_n3, T_plane_44=turn_44 @ rect.T_plane_44)
 
 
+def drop_ground(rect: Rectification, intensity_n: F64, config: PreprocessConfig
+                ) -> tuple[Rectification, F64]:
+    """Keep the points more than ``config.ground_clearance`` above the rectified ground plane
+    ``z = RectifyConfig.ground_z`` (a departure from the paper, off by default).
+
+    The ground is most of a scan's voxels but says little about where the sensor is on a road,
+    and its rings are centred on the sensor: a training copy of a scan from a moved sensor
+    (leader.data.augment) has rings off centre by exactly its move, a shortcut to the target
+    that no real scan from that place has. The cut is a height in the rectified frame, so it
+    commutes with every yaw and keeps the pipeline exactly equivariant. A scan whose ground
+    was not found keeps every point: its frame says nothing about where the ground is (a
+    sensor mounted upside down puts it above the origin).
+    """
+    if config.ground_clearance is None or not rect.ok:
+        return rect, intensity_n
+    keep_n = rect.points_rect_n3[:, 2] > config.rectify.ground_z + config.ground_clearance
+    return replace(rect, points_rect_n3=rect.points_rect_n3[keep_n]), intensity_n[keep_n]
+
+
 def voxelize_scan(
     proj_n3: F64, intensity_n: F64, rect_n3: F64, config: PreprocessConfig
 ) -> VoxelGrid:
@@ -154,6 +182,7 @@ def preprocess_turns(points_xyzi_n4: ArrayLike, config: PreprocessConfig,
     keep = filter_range(xyz_n3, config.projection)
     xyz_n3, intensity_n = xyz_n3[keep], intensity_n[keep] * config.intensity_scale
     rect = rectify_scan(xyz_n3, intensity_n, config)
+    rect, intensity_n = drop_ground(rect, intensity_n, config)
     scans = []
     for angle in turns_rad:
         points_n3, T_plane_44 = rect.points_rect_n3, rect.T_plane_44

@@ -194,7 +194,9 @@ def test_train_passes_the_augmentation_offsets(paths, monkeypatch):
     assert bad.exit_code == 2 and "augment-xy-sigma" in bad.output
 
 
-def test_demo_options_reach_its_config(tmp_path, monkeypatch):
+@pytest.fixture
+def demo_configs(monkeypatch) -> list:
+    """The DemoConfig of every `leader demo` invoked in the test, which then stops."""
     import leader.demo as demo
 
     seen = []
@@ -204,6 +206,13 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
         raise SystemExit(0)
 
     monkeypatch.setattr(demo, "run_demo", capture)
+    return seen
+
+
+def test_demo_options_reach_its_config(tmp_path, demo_configs):
+    import leader.demo as demo
+
+    seen = demo_configs
     runner = CliRunner()
     assert runner.invoke(cli.app, ["demo", "--out", str(tmp_path)]).exit_code == 0
     assert seen[-1] == demo.DemoConfig()
@@ -229,3 +238,32 @@ def test_demo_options_reach_its_config(tmp_path, monkeypatch):
     assert f"the demo's {grid.voxel_size:g};" in help_text
     assert f"the demo's {grid.azimuth_bins};" in help_text
     assert f"the demo's {demo.DEMO_AUGMENT.xy_sigma_m:g};" in help_text
+    assert f"the demo's {demo.DEMO_GROUND_CLEARANCE:g};" in help_text
+
+
+def test_demo_ground_options(tmp_path, demo_configs):
+    import leader.demo as demo
+    from leader.data.specs import load_spec
+
+    seen = demo_configs
+    runner = CliRunner()
+    for args, expected in (([], demo.DEMO_GROUND_CLEARANCE), (["--keep-ground"], None),
+                           (["--ground-clearance", "0.5"], 0.5)):
+        result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), *args])
+        assert result.exit_code == 0, result.output
+        assert seen[-1].ground_clearance == expected
+    both = runner.invoke(cli.app, ["demo", "--keep-ground", "--ground-clearance", "0.5"])
+    assert both.exit_code == 2 and "not both" in both.output
+    pre = demo.demo_preprocess(seen[-1], load_spec("synthetic-nclt"))
+    assert pre.ground_clearance == 0.5 and pre.projection == demo.DEMO_PROJECTION
+
+
+def test_train_passes_the_ground_clearance(paths, monkeypatch):
+    import leader.demo as demo
+
+    assert _train_configs(paths, monkeypatch)["pre"].ground_clearance is None
+    pre = _train_configs(paths, monkeypatch, "--ground-clearance", "0.25")["pre"]
+    assert pre.ground_clearance == 0.25
+    output = CliRunner().invoke(cli.app, ["train", "--help"]).output
+    assert f"the demo's is {demo.DEMO_GROUND_CLEARANCE:g})" in " ".join(
+        output.replace("│", " ").split())

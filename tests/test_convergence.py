@@ -90,17 +90,19 @@ class SeedRun:
     one_epoch: Relocalizer
 
 
-def run_seed(root: Path, seed: int, world: int = 0) -> SeedRun:
+def run_seed(root: Path, seed: int, world: int = 0, ground_clearance: float | None = None
+             ) -> SeedRun:
     """Generate world ``world`` into ``root`` (once), train STEPS steps and one epoch with
     ``seed``. The test's world 0 trains on frames FIRST..; another world (measure_convergence.py
-    --world) on the stretch that ``leader ablate --quick`` would choose there."""
+    --world) on the stretch that ``leader ablate --quick`` would choose there. The test keeps
+    every point; measure_convergence.py --ground-clearance measures the demo's ground cut."""
     from leader.eval.ablate.setting import best_stretch_start
     from synth.output.generate import generate, make_config
 
     data = root / f"data{world}" if world else root / "data"
     generate(make_config("nclt-tiny", world), data, progress=False)
     spec = load_spec("synthetic-nclt")
-    pre = preprocess_config_for(spec)
+    pre = preprocess_config_for(spec, ground_clearance=ground_clearance)
     run, test = (sequence_frames(spec, data, name) for name in (TRAIN_RUN, HELD_OUT_RUN))
     first = FIRST if world == 0 else best_stretch_start(run, test, FRAMES, MAX_OFFSET_M)
     train_frames = run[first:first + FRAMES]

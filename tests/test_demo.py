@@ -86,7 +86,7 @@ def test_the_step_budget_gives_the_same_steps_whatever_the_training_split():
     # with one moved copy per frame, batch 4: 73, 75, 73, 72, 74 and 37 batches an epoch.
     cfg = DemoConfig()
     epochs = [_train_config(cfg, n).epochs for n in (146, 150, 146, 144, 148, 74)]
-    assert epochs == [35, 35, 35, 36, 35, 70]
+    assert epochs == [55, 54, 55, 56, 55, 109]
     assert demo_epochs(1, 4, 10) == 10 and demo_epochs(10_000, 4, 10) == 1  # at least one
     explicit = replace(cfg, train=replace(cfg.train, epochs=3), train_steps=0)
     assert _train_config(explicit, 146).epochs == 3

@@ -311,3 +311,82 @@ def test_a_one_point_scan_is_phase_aligned_too() -> None:
     azimuth = math.atan2(out.points_m3[0, 1], out.points_m3[0, 0]) % config.phase_step_rad
     assert min(azimuth, config.phase_step_rad - azimuth) < 1e-12
     assert not np.allclose(out.T_plane_44, np.eye(4))
+
+
+# --- the ground cut (PreprocessConfig.ground_clearance) ---
+
+def test_no_ground_clearance_changes_nothing() -> None:
+    raw = _raw_scan(6)
+    a = preprocess_scan(raw, PreprocessConfig())
+    b = preprocess_scan(raw, PreprocessConfig(ground_clearance=None))
+    for name in ("coords_m3", "features_m3", "points_m3", "T_plane_44"):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_the_cut_drops_the_rectified_ground_of_a_tilted_scan() -> None:
+    config = PreprocessConfig()
+    raw = _raw_scan(8)
+    full = preprocess_scan(raw, config)
+    cut = preprocess_scan(raw, dataclasses.replace(config, ground_clearance=0.25))
+    assert cut.rectified and np.array_equal(cut.T_plane_44, full.T_plane_44)
+    level = config.rectify.ground_z + 0.25
+    assert cut.points_m3[:, 2].min() > level
+    # Every voxel of the cut scan is a voxel of the whole one, and every voxel whose point
+    # lies above the level in the whole scan survives the cut.
+    key = lambda c: (c[:, 0] * 10_000 + c[:, 1]) * 10_000 + (c[:, 2] + 5_000)  # noqa: E731
+    assert np.isin(key(cut.coords_m3), key(full.coords_m3)).all()
+    assert np.isin(key(full.coords_m3[full.points_m3[:, 2] > level]), key(cut.coords_m3)).all()
+    assert cut.coords_m3.shape[0] < 0.8 * full.coords_m3.shape[0]  # the ground was most
+
+
+@pytest.mark.parametrize("clearance", [0.05, 0.5])
+def test_the_cut_keeps_the_points_above_the_plane_and_a_scan_without_one_whole(clearance):
+    from leader.geometry.rectify import Rectification
+    from leader.preprocess import drop_ground
+
+    config = PreprocessConfig(ground_clearance=clearance)
+    pts = np.array([[5.0, 0.0, 0.1], [5.0, 0.0, 0.14], [5.0, 0.0, 0.2], [5.0, 0.0, 0.7]])
+    inten = np.array([1.0, 2.0, 3.0, 4.0])
+    level = config.rectify.ground_z + clearance
+    kept, kept_inten = drop_ground(Rectification(np.eye(4), pts, True, 10), inten, config)
+    np.testing.assert_array_equal(kept.points_rect_n3, pts[pts[:, 2] > level])
+    np.testing.assert_array_equal(kept_inten, inten[pts[:, 2] > level])
+    assert len(kept_inten) == {0.05: 2, 0.5: 1}[clearance]
+    lost = Rectification(np.eye(4), pts, False, 0, "no ground")
+    whole, whole_inten = drop_ground(lost, inten, config)
+    assert whole is lost and whole_inten is inten
+    # No cut configured: nothing changes either.
+    same, _ = drop_ground(Rectification(np.eye(4), pts, True, 10), inten, PreprocessConfig())
+    np.testing.assert_array_equal(same.points_rect_n3, pts)
+
+
+def test_a_scan_without_ground_keeps_every_point_under_the_cut() -> None:
+    raw = _raw_scan(5, R_tilt=None, ground=False)
+    config = PreprocessConfig(ground_clearance=0.25)
+    a, b = preprocess_scan(raw, config), preprocess_scan(raw, PreprocessConfig())
+    assert not a.rectified
+    np.testing.assert_array_equal(a.coords_m3, b.coords_m3)
+
+
+def test_the_cut_needs_a_rectifier_that_finds_the_ground() -> None:
+    with pytest.raises(ConfigError, match=r"ground_clearance.*rectifier='none'"):
+        PreprocessConfig(rectifier="none", ground_clearance=0.25)
+    assert PreprocessConfig(rectifier="height", ground_clearance=0.25).ground_clearance == 0.25
+
+
+@settings(max_examples=4)
+@given(seed=st.integers(0, 10_000), k=st.integers(-L + 1, L - 1))
+def test_the_cut_keeps_the_features_yaw_invariant(seed, k) -> None:
+    _check_yaw_invariance(PreprocessConfig(phase_align=False, ground_clearance=0.25),
+                          _offset_scan(seed, tilt=TILT), k)
+
+
+@pytest.mark.parametrize("clearance", [math.inf, -math.inf, math.nan])
+def test_ground_clearance_must_be_finite(clearance: float) -> None:
+    with pytest.raises(ConfigError, match="ground_clearance"):
+        PreprocessConfig(ground_clearance=clearance)
+
+
+def test_ground_clearance_round_trips() -> None:
+    config = PreprocessConfig(ground_clearance=0.25)
+    assert from_dict(PreprocessConfig, to_dict(config)) == config
