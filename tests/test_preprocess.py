@@ -315,10 +315,11 @@ def test_a_one_point_scan_is_phase_aligned_too() -> None:
 
 # --- the ground cut (PreprocessConfig.ground_clearance) ---
 
-def test_no_ground_clearance_changes_nothing() -> None:
+def test_a_cut_below_every_point_changes_nothing() -> None:
+    """The cut path itself keeps what lies above it: a clearance of -100 m keeps every point."""
     raw = _raw_scan(6)
     a = preprocess_scan(raw, PreprocessConfig())
-    b = preprocess_scan(raw, PreprocessConfig(ground_clearance=None))
+    b = preprocess_scan(raw, PreprocessConfig(ground_clearance=-100.0))
     for name in ("coords_m3", "features_m3", "points_m3", "T_plane_44"):
         assert np.array_equal(getattr(a, name), getattr(b, name))
 
