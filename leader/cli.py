@@ -142,6 +142,10 @@ def check_command(
         help="A copy without scans (e.g. the SGLoc ground-truth release).")] = False,
     sequence: Annotated[list[str] | None, typer.Option(
         help="Check these sequences (repeat; default: the split files').")] = None,
+    ground_scans: Annotated[int, typer.Option(
+        min=0, help="Scans per sequence whose ground plane is fitted, as training will: "
+        "catches a spec whose [rectification] sensor_up does not match the files (0: none).")
+                            ] = 5,
     show_info: Annotated[bool, typer.Option(help="List the statistics lines too.")] = False,
     progress: Annotated[bool, typer.Option(help="Progress bar.")] = True,
 ) -> None:
@@ -153,7 +157,8 @@ def check_command(
 
     config = CheckConfig(deep=deep, ground_truth_only=ground_truth_only,
                          sequences=tuple(sequence or ()),
-                         max_test_distance_m=max_test_distance, progress=progress)
+                         max_test_distance_m=max_test_distance, ground_scans=ground_scans,
+                         progress=progress)
     report = run_check(load_spec(dataset), root, config)
     print_check_report(report, Console(), show_info)
     if json_out is not None:

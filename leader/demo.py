@@ -300,7 +300,14 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         "| check | target | measured | met |", "| --- | ---: | ---: | :---: |",
         *[f"| {c.name} | {c.target} | {c.measured} | {'yes' if c.met else 'no'} |"
           for c in acceptance(s)], "",
-        "Figures: " + ", ".join(f"`{p.relative_to(out)}`" for p in
-                                sorted(out.glob("**/*.png"))), "",
+        "Figures: " + ", ".join(f"`{p.relative_to(out)}`" for p in demo_figures(out)), "",
     ]
     return "\n".join(lines)
+
+
+def demo_figures(out: Path) -> list[Path]:
+    """The PNG figures of a demo run: the world's previews and the evaluations' plots, not the
+    dataset's own files (Oxford's raw scans are PNG images too)."""
+    data = out / "data"
+    return sorted(p for p in out.glob("**/*.png")
+                  if not p.is_relative_to(data) or p.is_relative_to(data / "preview"))

@@ -136,8 +136,7 @@ def drop_ground(rect: Rectification, intensity_n: F64, config: PreprocessConfig
     (leader.data.augment) has rings off centre by exactly its move, a shortcut to the target
     that no real scan from that place has. The cut is a height in the rectified frame, so it
     commutes with every yaw and keeps the pipeline exactly equivariant. A scan whose ground
-    was not found keeps every point: its frame says nothing about where the ground is (a
-    sensor mounted upside down puts it above the origin).
+    was not found keeps every point: its frame says nothing about where the ground is.
     """
     if config.ground_clearance is None or not rect.ok:
         return rect, intensity_n

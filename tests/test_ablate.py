@@ -28,6 +28,7 @@ from leader.model import LeaderNet, make_config
 from leader.pose import reliability_groups
 from leader.preprocess import PreprocessConfig, preprocess_scan
 from leader.relocalizer import Relocalizer
+from synth.motion.mounts import nclt_points  # velodyne_sync files are z down
 from tests import scenes
 from tests.fitting import overfit_tiny
 
@@ -142,7 +143,7 @@ def tiny_dataset(tmp_path_factory):
         poses = np.stack([make_pose(rot_z(0.2 * k), [x, 0.0, 0.0]) for k, x in enumerate(xs)])
         for k, t in enumerate(stamps):
             pts = scenes.scan(seed=k, columns=120, max_range=40.0)
-            write_velodyne_sync(spec.scan_path(root, seq, int(t)), pts[:, :3],
+            write_velodyne_sync(spec.scan_path(root, seq, int(t)), nclt_points(pts[:, :3]),
                                 pts[:, 3].astype(np.uint8), np.zeros(len(pts), np.uint8))
         write_sgloc_h5(spec.ground_truth_path(root, seq), stamps, poses)
     write_split(spec.split_path(root, "train"), [spec.train[0]])

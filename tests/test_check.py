@@ -21,6 +21,7 @@ from leader.data.formats.base import Scan
 from leader.data.sequence import MissingScanWarning, sequence_frames
 from leader.data.specs import load_spec
 from leader.geometry.se3 import make_pose, rot_z
+from synth.motion.mounts import nclt_points
 from tests import scenes
 
 SPEC = load_spec("synthetic-nclt")
@@ -33,11 +34,13 @@ def poses_along(offset_y: float, n: int = FRAMES) -> np.ndarray:
     return np.stack([make_pose(rot_z(0.02 * k), [float(k), offset_y, 0.0]) for k in range(n)])
 
 
-def write_sequence(root: Path, seq: str, index: int, poses: np.ndarray, hits: bool) -> None:
+def write_sequence(root: Path, seq: str, index: int, poses: np.ndarray, hits: bool,
+                   stored=nclt_points, **scan_args) -> None:
+    """A sequence of box-world scans, ``stored`` as the files keep them (NCLT's: z down)."""
     stamps = 1_000_000_000 + index * 10**8 + STEP_US * np.arange(len(poses))
     scans = []
     for k, t in enumerate(stamps):
-        pts = scenes.scan(seed=k, columns=120)[:, :3]
+        pts = stored(scenes.scan(seed=k, columns=120, **scan_args)[:, :3])
         scans.append(pts)
         nclt.write_velodyne_sync(SPEC.scan_path(root, seq, int(t)), pts)
     ground_truth_h5.write_sgloc_h5(SPEC.ground_truth_path(root, seq), stamps, poses)
@@ -125,6 +128,53 @@ def test_clean_copy_exits_0_with_statistics(clean, tmp_path):
         0.6, abs=1e-9)  # run 3 lies 0.9 m beside run 0, 0.6 m beside run 1
     assert info[("pose_stats", "")]["values"]["mean_difference_m"] < 1e-9
     assert info[("scan_ranges", TRAIN[0])]["values"]["range_median_m"] > 1.0
+    ground = info[("scan_ground", TRAIN[0])]["values"]  # the box world's sensor: 1.8 m
+    assert ground["ground_found_fraction"] == 1.0 and ground["tilt_deg"] < 0.5
+    assert ground["sensor_height_m"] == pytest.approx(1.8, abs=0.05)
+
+
+def _ground_copy(root: Path, **kwargs) -> Path:
+    """One training and one test sequence of scans written with ``write_sequence(**kwargs)``."""
+    for i, seq in enumerate((TRAIN[0], TEST[0])):
+        write_sequence(root, seq, i, poses_along(0.3 * i), hits=False, **kwargs)
+    splits.write_split(SPEC.split_path(root, "train"), TRAIN[:1])
+    splits.write_split(SPEC.split_path(root, "test"), TEST[:1])
+    return root
+
+
+def _ground_findings(root: Path) -> list:
+    report = run_check(SPEC, root, CheckConfig(progress=False))
+    return [f for f in report.findings if f.check == "scan_ground"]
+
+
+def test_scans_stored_z_up_against_a_z_down_spec_are_an_error(tmp_path):
+    """The box-world scans written as they are (z up), under the spec's sensor_up = "-z": read
+    that way their ground lies above the sensor; the other up axis finds it on every scan."""
+    root = _ground_copy(tmp_path, stored=lambda p: p)
+    found = _ground_findings(root)
+    errors = [f for f in found if f.severity == Severity.ERROR]
+    assert {f.sequence for f in errors} == {TRAIN[0], TEST[0]}
+    assert all("5 of 5 sampled scans" in f.message and "stored z up" in f.message
+               and "sensor_up = '-z'" in f.message and str(SPEC.source) in f.message
+               for f in errors)
+    result = CliRunner().invoke(app, ["check", str(root), "--dataset", "synthetic-nclt",
+                                      "--no-progress"])
+    assert result.exit_code == 1 and "scan_ground" in result.output
+    quiet = CliRunner().invoke(app, ["check", str(root), "--dataset", "synthetic-nclt",
+                                     "--no-progress", "--ground-scans", "0"])
+    assert quiet.exit_code == 0, quiet.output  # the check is off, nothing else is wrong
+
+
+def test_scans_without_ground_or_far_from_the_height_prior_are_warnings(tmp_path):
+    no_ground = _ground_copy(tmp_path / "a", stored=lambda p: nclt_points(p[p[:, 2] > 0.0]))
+    warned = [f for f in _ground_findings(no_ground) if f.severity == Severity.WARNING]
+    assert len(warned) == 2 and all("no ground plane on 5 of 5" in f.message for f in warned)
+    high = _ground_findings(_ground_copy(tmp_path / "b", sensor_height=2.5))
+    warned = [f for f in high if f.severity == Severity.WARNING]
+    assert len(warned) == 2 and all("m above the fitted ground" in f.message
+                                    and "prior is 1.35 m" in f.message for f in warned)
+    heights = [f.values["sensor_height_m"] for f in high if f.severity == Severity.INFO]
+    assert heights == pytest.approx([2.5, 2.5], abs=0.05)  # the spec's prior: 1.35 m
 
 
 def test_deep_reads_packets_and_raw_poses(clean):
@@ -246,7 +296,8 @@ def test_oxford_layout_sizes_and_timestamps_list(tmp_path):
 def test_registries_hold_every_check():
     assert list(SEQUENCE_CHECKS) == ["pose_rows", "timestamps", "rotations", "motion",
                                      "scan_pairing", "scan_sizes", "scan_content",
-                                     "scan_timestamps", "raw_ground_truth", "velodyne_hits"]
+                                     "scan_ground", "scan_timestamps", "raw_ground_truth",
+                                     "velodyne_hits"]
     assert list(DATASET_CHECKS) == ["pose_stats", "test_distance"]
 
 

@@ -6,7 +6,7 @@ import copy
 
 import pytest
 
-from leader.demo import acceptance
+from leader.demo import acceptance, demo_figures
 
 
 def _summary() -> dict:
@@ -107,3 +107,13 @@ def test_the_time_budget_keeps_room_for_the_evaluations():
     assert _steps_text({"steps": 2555, "planned_steps": 2555}) == "2555 steps"
     assert "of 2555" in _steps_text({"steps": 2400, "planned_steps": 2555})
     assert _steps_text({"steps": 2555}) == "2555 steps"  # a report written before the budget
+
+
+def test_the_report_lists_figures_not_the_datasets_png_scans(tmp_path):
+    names = ["data/preview/city.png", "data/2030-01-15-radar-oxford-10k/velodyne_left/1.png",
+             "eval/position_error_cdf.png", "eval_random_yaw/trajectory_x.png"]
+    for name in names:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_bytes(b"")
+    listed = [p.relative_to(tmp_path).as_posix() for p in demo_figures(tmp_path)]
+    assert listed == sorted(n for n in names if "velodyne_left" not in n)

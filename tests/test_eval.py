@@ -20,6 +20,7 @@ from leader.eval import compute_metrics, evaluate
 from leader.eval.metrics import planar_errors
 from leader.eval.workflow import EvalConfig
 from leader.geometry.se3 import make_pose, quaternion_to_matrix, rot_x, rot_z, transform
+from synth.motion.mounts import nclt_points  # velodyne_sync files are z down
 from tests import scenes
 
 
@@ -102,8 +103,8 @@ def dataset(tmp_path):
     for k, t in enumerate(stamps):
         pts = scenes.scan(seed=k, columns=200)
         intensity = np.full(len(pts), k, dtype=np.uint8)  # tags the frame for the fake
-        write_velodyne_sync(spec.scan_path(tmp_path, seq, int(t)), pts[:, :3], intensity,
-                            np.zeros(len(pts), dtype=np.uint8))
+        write_velodyne_sync(spec.scan_path(tmp_path, seq, int(t)), nclt_points(pts[:, :3]),
+                            intensity, np.zeros(len(pts), dtype=np.uint8))
     write_sgloc_h5(spec.ground_truth_path(tmp_path, seq), stamps, poses)
     return spec, tmp_path, seq, poses
 

@@ -14,6 +14,7 @@ from test_geometry_scans import random_tilt, synthetic_scan
 from leader.errors import ConfigError, GeometryError
 from leader.geometry.rectify import (
     PATCHWORK_FIELDS,
+    UP_TURNS,
     RectifyConfig,
     estimate_ground_plane,
     make_rectifier,
@@ -240,6 +241,42 @@ def test_fallback_to_identity_without_ground(canonical_yaw: bool, reason: str) -
     assert not rect.ok and reason in rect.reason
     assert np.array_equal(rect.T_plane_44, np.eye(4))
     assert np.array_equal(rect.points_rect_n3, scan.points_n3)
+
+
+FLIP_33 = np.diag([1.0, -1.0, -1.0])  # a z-down sensor frame (Oxford, NCLT): pi about x
+
+
+@pytest.mark.parametrize("i", [0, 3])
+def test_a_z_down_scan_rectifies_as_its_z_up_twin(i: int) -> None:
+    """The same scan in a z-down frame: with sensor_up="-z" the rectified points are those of
+    the z-up scan and T_plane differs by the turn; read as z-up, its ground is above it."""
+    scan = synthetic_scan(i, R_tilt_33=TILTS[i])
+    up = rectify(scan.points_n3, RectifyConfig(), scan.intensity_n / 255.0)
+    down_n3 = scan.points_n3 @ FLIP_33.T
+    down = rectify(down_n3, RectifyConfig(sensor_up="-z"), scan.intensity_n / 255.0)
+    assert up.ok and down.ok, (up.reason, down.reason)
+    np.testing.assert_allclose(down.points_rect_n3, up.points_rect_n3, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(down.T_plane_44[:3, :3], up.T_plane_44[:3, :3] @ FLIP_33,
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(down.points_rect_n3, transform(down.T_plane_44, down_n3),
+                               rtol=0, atol=1e-12)
+    wrong = rectify(down_n3, RectifyConfig(), scan.intensity_n / 255.0)
+    assert not wrong.ok and "sensor height" in wrong.reason
+
+
+def test_a_z_down_scan_without_ground_is_still_turned_up() -> None:
+    scan = synthetic_scan(2, ground=False)
+    rect = rectify(scan.points_n3 @ FLIP_33.T, RectifyConfig(sensor_up="-z"))
+    assert not rect.ok
+    np.testing.assert_array_equal(rect.T_plane_44[:3, :3], FLIP_33)
+    np.testing.assert_array_equal(rect.points_rect_n3, scan.points_n3)
+
+
+def test_sensor_up_names_a_proper_turn_onto_z() -> None:
+    for name, R_33 in UP_TURNS.items():
+        assert is_rotation(R_33) and np.allclose(R_33 @ (E_Z if name == "+z" else -E_Z), E_Z)
+    with pytest.raises(ConfigError, match="sensor_up"):
+        RectifyConfig(sensor_up="z")
 
 
 def test_fallback_on_implausible_planes() -> None:

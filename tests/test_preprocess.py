@@ -391,3 +391,31 @@ def test_ground_clearance_must_be_finite(clearance: float) -> None:
 def test_ground_clearance_round_trips() -> None:
     config = PreprocessConfig(ground_clearance=0.25)
     assert from_dict(PreprocessConfig, to_dict(config)) == config
+
+
+# ----------------------------------------------------------------------------- z-down frames
+def test_a_z_down_scan_gives_the_voxels_targets_and_pose_of_its_z_up_twin() -> None:
+    """NCLT and Oxford store scans z down: with sensor_up="-z" the network input and the
+    targets are those of the same scan stored z up, and T_plane carries the turn, so the
+    compensated pose is the z-down frame's."""
+    raw = _raw_scan(5)
+    flip_44 = np.diag([1.0, -1.0, -1.0, 1.0])
+    raw_down = raw * np.array([1.0, -1.0, -1.0, 1.0])
+    config = PreprocessConfig(ground_clearance=0.25)
+    down_config = dataclasses.replace(
+        config, rectify=dataclasses.replace(config.rectify, sensor_up="-z"))
+    up, down = preprocess_scan(raw, config), preprocess_scan(raw_down, down_config)
+    assert up.rectified and down.rectified
+    assert np.array_equal(up.coords_m3, down.coords_m3)
+    np.testing.assert_allclose(down.features_m3, up.features_m3, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(down.points_m3, up.points_m3, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(down.T_plane_44, up.T_plane_44 @ flip_44, rtol=0, atol=1e-12)
+    T_up = pose_from_xyzrpy(12.0, -3.0, 1.5, 0.01, -0.02, 2.5)
+    T_down = T_up @ flip_44  # the same sensor, its frame stored z down
+    center = np.array([10.0, 0.0, -200.0])
+    np.testing.assert_allclose(
+        scene_coordinate_targets(down.points_m3, T_down, down.T_plane_44, center),
+        scene_coordinate_targets(up.points_m3, T_up, up.T_plane_44, center), rtol=0, atol=1e-9)
+    # read as z up, the ground lies above the sensor: nothing is rectified and nothing cut
+    wrong = preprocess_scan(raw_down, config)
+    assert not wrong.rectified and len(wrong.coords_m3) > len(down.coords_m3)

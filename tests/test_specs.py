@@ -11,6 +11,7 @@ import pytest
 
 from leader.data import specs
 from leader.data.formats import ground_truth_h5, nclt, oxford, pose_stats, splits
+from leader.data.learning import preprocess_config_for
 from leader.errors import ConfigError
 from leader.geometry import se3
 
@@ -56,6 +57,15 @@ def test_rectification_frame_rate_and_extrinsics():
         assert (*ext.xyz_m, *ext.rpy_rad) == xyzrpy
     assert ox_spec.ground_truth.format == "sgloc_h5"
     assert specs.load_spec("qeoxford").ground_truth.format == "qeoxford_h5"
+
+
+@pytest.mark.parametrize("name", sorted(specs.REGISTRY))
+def test_every_layout_declares_its_z_down_sensor_frame(name):
+    """NCLT's velodyne_sync and the Oxford SDK's points are z down, and so are the synthetic
+    files written in their layouts: the rectification must turn them up first."""
+    spec = specs.load_spec(name)
+    assert spec.rectification.sensor_up == "-z"
+    assert preprocess_config_for(spec).rectify.sensor_up == "-z"
 
 
 def test_spec_paths_agree_with_the_format_modules(tmp_path):
@@ -108,6 +118,8 @@ BAD_SPECS = {
                     r"ground_truth\.pairing: expected one of"),
     "zero iterations": (("ransac_iterations = 100", "ransac_iterations = 0"),
                         r"rectification\.ransac_iterations: expected >= 1"),
+    "bad up axis": (("sensor_up = \"-z\"", "sensor_up = \"down\""),
+                    r"rectification\.sensor_up: expected one of \['\+z', '-z'\], got 'down'"),
     "not toml": (("[split]", "[split"), r"not valid TOML"),
 }
 

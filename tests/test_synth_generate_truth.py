@@ -17,7 +17,13 @@ from scipy.spatial import cKDTree
 from leader.data.formats import ground_truth_h5, nclt, oxford, pose_stats, timeline
 from leader.data.sequence import sequence_frames, split_frames
 from leader.data.specs import load_spec
-from synth.motion.mounts import VEHICLE_IN_BODY_XYZ, T_ned_city, compose
+from synth.motion.mounts import (
+    VEHICLE_IN_BODY_XYZ,
+    T_ned_city,
+    compose,
+    nclt_points,
+    nclt_sensor_poses,
+)
 from synth.motion.trajectory import FLIP_44
 from synth.output import generate as gen
 from synth.output.npz import read_npz
@@ -98,21 +104,24 @@ def test_nclt_points_land_on_the_hit_surfaces_column_by_column(nclt_root: Path) 
                                               orthonormalize=False)
     for f, T in zip(frames, stored, strict=True):  # the pose the scan was simulated with
         nat = read_npz(nclt_root / "native" / seq / "velodyne" / f"{f.timestamp}.npz")
-        assert np.array_equal(nat["T_world_sensor_44"], T)
+        # the files are z down (NED-like world, FLIP S); the native truth is in the city frame
+        assert np.array_equal(nclt_sensor_poses(nat["T_world_sensor_44"]), T)
+        assert T[2, 2] > 0.99 and np.linalg.det(T[:3, :3]) > 0  # level and proper, z down
     for f in frames:
         scan = spec.read_scan(f.path)
         nat = read_npz(nclt_root / "native" / seq / "velodyne" / f"{f.timestamp}.npz")
         assert np.array_equal(scan.laser_id, nat["laser_id_n"])  # same points, same order
+        np.testing.assert_allclose(scan.points, nclt_points(nat["points_n3"]), rtol=0,
+                                   atol=0.0025 + 1e-9)  # 5 mm steps of the z-down frame
         T_col = column_poses("nclt-tiny", nat["column_n"], f.timestamp,
                              lambda t: timeline.interpolate_poses(gt.utimes, gt.poses, t))
-        along, across = ray_errors(apply(T_col, scan.points), nat["hit_world_n3"],
-                                   T_col[:, :3, 3])
+        hit_n3 = nclt_points(nat["hit_world_n3"])  # the city's hits in the NED-like world
+        along, across = ray_errors(apply(T_col, scan.points), hit_n3, T_col[:, :3, 3])
         assert across.max() < Q_NCLT + 1e-6
         check_noise(along, Q_NCLT)
         # one pose for the whole revolution would not do: the scan is motion-distorted
         T_ref = np.broadcast_to(f.pose_44, T_col.shape)
-        _, across_ref = ray_errors(apply(T_ref, scan.points), nat["hit_world_n3"],
-                                   T_col[:, :3, 3])
+        _, across_ref = ray_errors(apply(T_ref, scan.points), hit_n3, T_col[:, :3, 3])
         assert across_ref.max() > 10 * Q_NCLT
 
 
@@ -151,10 +160,11 @@ def test_static_points_of_two_frames_coincide_with_the_world(tmp_path_factory) -
         for shift, expect_ok in ((0.0, True), (0.1, False)):  # a 10 cm pose error shows
             T = f.pose_44.copy()
             T[0, 3] += shift
-            world = spec.read_scan(f.path).points[static] @ T[:3, :3].T + T[:3, 3]
-            ray = world - T[:3, 3]
+            ned = spec.read_scan(f.path).points[static] @ T[:3, :3].T + T[:3, 3]
+            world, origin = nclt_points(ned), nclt_points(T[:3, 3])  # NED-like -> city
+            ray = world - origin
             r = np.linalg.norm(ray, axis=1)
-            cast = backend.cast(T[:3, 3], ray / r[:, None], unit=True).range_n
+            cast = backend.cast(origin, ray / r[:, None], unit=True).range_n
             ok = np.mean(np.abs(r - cast) <= 3 * SIGMA + Q_NCLT)
             # ~99.5 % agree (the rest: rays re-cast along a 5 mm-quantised direction that
             # graze an edge), ~86 % with the 10 cm error
@@ -266,6 +276,8 @@ def test_a_real_trajectory_is_replayed_in_the_city(tmp_path_factory, fixtures_di
     for seq in p.sequences:
         body = read_npz(root / "trajectories" / f"{seq}.npz")
         gt_ts, gt = ground_truth_h5.read_sgloc_h5(spec.ground_truth_path(root, seq))
+        if frame == "body":  # NCLT files: back from the NED-like world to the city frame
+            gt = nclt_sensor_poses(gt)
         assert np.all(np.diff(body["times_us"]) == 10_000)  # resampled to 100 Hz
         xy = body["poses"][np.searchsorted(body["times_us"], gt_ts), :2, 3]
         assert city.roads.clearance(xy[:1])[0] < 5.0  # placed on a road

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from leader.data.formats import hdl32e, nclt
 from synth.cli import synth_command
+from synth.motion.mounts import nclt_points
 from synth.output import generate as gen
 from synth.output.packets import rebuild_sync_scans
 
@@ -92,7 +93,8 @@ def test_pcap_decodes_to_the_sync_scans(root: Path) -> None:
         assert revolution[0]["capture_us"] // 3_600_000_000 == t // 3_600_000_000
         xyz, inten, laser = manual_points(revolution)
         sync = nclt.read_velodyne_sync(path)
-        assert len(xyz) == len(sync.points) > 20_000
+        sync_n3 = nclt_points(sync.points)  # the file is z down (FLIP S), as NCLT's
+        assert len(xyz) == len(sync_n3) > 20_000
         assert np.array_equal(laser, sync.laser_id) and np.array_equal(inten, sync.intensity)
         exact = np.load(root / "native" / SEQ / "velodyne" / f"{t}.npz")["points_n3"]
         r = np.linalg.norm(exact, axis=1)
@@ -103,7 +105,7 @@ def test_pcap_decodes_to_the_sync_scans(root: Path) -> None:
         assert az[laser == 0].max() <= AZIMUTH_UNIT / 2 + 1e-9  # the block azimuth itself
         assert np.median(az[laser == 31]) < 0.004  # not 0.13 deg: the firing times are modelled
         bound = DISTANCE_UNIT / 2 + r * np.radians(AZIMUTH_TOL) + 0.0025 * np.sqrt(3)
-        assert np.all(np.linalg.norm(xyz - sync.points, axis=1) <= bound)
+        assert np.all(np.linalg.norm(xyz - sync_n3, axis=1) <= bound)
 
 
 def test_hits_packets_are_the_sync_scans_packet_by_packet(root: Path) -> None:

@@ -39,6 +39,8 @@ class CheckConfig:
     sequences: tuple[str, ...] = ()  # () = the split files' sequences (else the spec's)
     max_test_distance_m: float = 5.0
     sample_scans: int = 20  # scans parsed per sequence without ``deep`` (range statistics)
+    ground_scans: int = 5  # scans per sequence whose ground plane is fitted (0: none)
+    max_height_offset_m: float = 0.5  # fitted sensor height vs the spec's prior before a warning
     min_points: int = 1000
     max_speed_mps: float = 40.0
     max_turn_rate_dps: float = 180.0

@@ -22,7 +22,12 @@ from leader.check.raw_checks import (
     check_scan_timestamps_file,
     check_velodyne_hits,
 )
-from leader.check.scan_checks import check_scan_content, check_scan_pairing, check_scan_sizes
+from leader.check.scan_checks import (
+    check_scan_content,
+    check_scan_ground,
+    check_scan_pairing,
+    check_scan_sizes,
+)
 from leader.data.specs import DatasetSpec
 
 SequenceCheck = Callable[[CheckContext, SequenceData], list[Finding]]
@@ -37,6 +42,7 @@ SEQUENCE_CHECKS: dict[str, SequenceCheck] = {
     "scan_pairing": check_scan_pairing,
     "scan_sizes": check_scan_sizes,
     "scan_content": check_scan_content,
+    "scan_ground": check_scan_ground,
     "scan_timestamps": check_scan_timestamps_file,
     "raw_ground_truth": check_raw_ground_truth,
     "velodyne_hits": check_velodyne_hits,

@@ -143,7 +143,7 @@ def _augment_key(augment: AugmentConfig, copy: int) -> str:
 
 
 def preprocess_config_for(spec: DatasetSpec, **overrides) -> PreprocessConfig:
-    """The preprocessing a dataset calls for: intensity scale, RANSAC, sensor height."""
+    """The preprocessing a dataset calls for: intensity scale, RANSAC, sensor height and up."""
     from dataclasses import replace
 
     from leader.geometry.rectify import RectifyConfig
@@ -151,6 +151,6 @@ def preprocess_config_for(spec: DatasetSpec, **overrides) -> PreprocessConfig:
     r = spec.rectification
     rectify = RectifyConfig(ransac_iterations=r.ransac_iterations,
                             ransac_distance=r.distance_threshold_m, ransac_n=r.ransac_n,
-                            sensor_height=r.sensor_height_m)
+                            sensor_height=r.sensor_height_m, sensor_up=r.sensor_up)
     return replace(PreprocessConfig(rectify=rectify, intensity_scale=1.0 / spec.intensity_max),
                    **overrides)

@@ -29,6 +29,7 @@ from leader.data.formats.registry import (
 )
 from leader.errors import ConfigError
 from leader.geometry import se3
+from leader.geometry.rectify import UP_TURNS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -99,6 +100,7 @@ class RectificationSpec:
     distance_threshold_m: float = 0.1
     ransac_n: int = 3
     sensor_height_m: float = 1.8  # Patchwork++ prior: LiDAR height above the ground
+    sensor_up: str = "+z"  # the sensor frame's up axis: "-z" for z-down frames (NCLT, Oxford)
 
 
 @dataclass(frozen=True)
@@ -307,7 +309,10 @@ def _rectification(t: _Table) -> RectificationSpec:
         distance_threshold_m=t.get("distance_threshold_m", (int, float), 0.1),
         ransac_n=t.get("ransac_n", int, 3),
         sensor_height_m=float(t.get("sensor_height_m", (int, float), 1.8)),
+        sensor_up=t.get("sensor_up", str, "+z"),
     )
+    _check(spec.sensor_up in UP_TURNS, t.where("sensor_up"), f"one of {sorted(UP_TURNS)}",
+           spec.sensor_up)
     _check(0.2 <= spec.sensor_height_m <= 5.0, t.where("sensor_height_m"), "in [0.2, 5] m",
            spec.sensor_height_m)
     _check(spec.ransac_iterations >= 1, t.where("ransac_iterations"), ">= 1",

@@ -40,6 +40,12 @@ g)`` with ``g = RectifyConfig.ground_z``:
 Read literally, ``p' = R p - d n / |n|^2`` would put the ground at z = -h (1 + n_z / |n|)
 (about -2 h) and move the sensor off the axis by about h sin(tilt) horizontally.
 
+Sensor frames with z down (the points of NCLT's velodyne_sync and of the Oxford Radar
+RobotCar SDK are both stored z down): ``RectifyConfig.sensor_up = "-z"`` turns the scan by pi
+about x before the ground is looked for, so Patchwork++ finds the ground below the sensor and
+the rectified frame is z-up whatever the sensor frame; the turn is part of ``T_plane`` (so
+pose compensation undoes it), and it stays when no ground is found.
+
 Patchwork++ keeps adaptive thresholds from scan to scan; a fresh estimator per scan makes the
 result a function of the scan alone (same in training and inference, any order, any worker).
 """
@@ -64,6 +70,9 @@ from leader.geometry.se3 import as_points, axis_angle_to_matrix, make_pose, rot_
 
 F64 = NDArray[np.float64]
 E_Z = np.array([0.0, 0.0, 1.0])
+
+#: The sensor frame's up axis -> the proper rotation that takes it onto +z (pi about x for -z).
+UP_TURNS: dict[str, F64] = {"+z": np.eye(3), "-z": np.diag([1.0, -1.0, -1.0])}
 
 
 @dataclass(frozen=True)
@@ -120,6 +129,8 @@ class RectifyConfig:
     # (about 1 % more voxels on synthetic scans, an occupancy pattern that differs from drive
     # to drive); half the 0.2 m voxel centres it in one layer. Use voxel_size / 2 in general.
     ground_z: float = 0.1
+    # The sensor frame's up axis (a key of UP_TURNS): "-z" for z-down frames (module docstring).
+    sensor_up: str = "+z"
     # --- plausibility / fallback ---
     min_ground_points: int = 100
     max_tilt_deg: float = 30.0
@@ -152,6 +163,7 @@ def _validate(c: RectifyConfig) -> None:
         "min_sensor_height/max_sensor_height": c.min_sensor_height < c.max_sensor_height,
         "sensor_height": c.sensor_height > 0,
         "ground_z": math.isfinite(c.ground_z),
+        "sensor_up": c.sensor_up in UP_TURNS,
     }
     bad = [name for name, ok in checks.items() if not ok]
     if bad:
@@ -193,7 +205,8 @@ class PlaneFit:
 
 @dataclass(frozen=True)
 class Rectification:
-    """``points_rect_n3 = transform(T_plane_44, points)``; identity with ok=False on fallback."""
+    """``points_rect_n3 = transform(T_plane_44, points)``; with ok=False (no ground found)
+    T_plane_44 is the turn of ``RectifyConfig.sensor_up`` alone (identity for "+z")."""
 
     T_plane_44: F64
     points_rect_n3: F64
@@ -457,15 +470,27 @@ def rectify(
     points_n3: ArrayLike, config: RectifyConfig, intensity_n: ArrayLike | None = None,
     level: bool = True,
 ) -> Rectification:
-    """Eq. rectify: p' = R_plane p + t_plane; identity with ok=False when no plausible ground.
+    """Eq. rectify: p' = R_plane p + t_plane, after the turn of ``config.sensor_up`` onto +z;
+    with ok=False (no plausible ground) T_plane is that turn alone (identity for "+z").
 
     Without ``level`` the scan keeps its tilt (R_plane = I) and only its height moves."""
     pts_n3 = as_points(points_n3, "points_n3")
-    plane = estimate_ground_plane(pts_n3, config, intensity_n)
+    T_up_44, up_n3 = turn_up(pts_n3, config.sensor_up)
+    plane = estimate_ground_plane(up_n3, config, intensity_n)
     if not plane.ok:
-        return Rectification(np.eye(4), pts_n3.copy(), False, plane.n_ground, plane.reason)
-    T_plane_44 = plane_to_transform(plane.normal_3, plane.d, config.ground_z, level)
+        return Rectification(T_up_44, up_n3.copy(), False, plane.n_ground, plane.reason)
+    T_plane_44 = plane_to_transform(plane.normal_3, plane.d, config.ground_z, level) @ T_up_44
     return Rectification(T_plane_44, transform(T_plane_44, pts_n3), True, plane.n_ground)
+
+
+def turn_up(points_n3: F64, sensor_up: str) -> tuple[F64, F64]:
+    """(T_up (4, 4), the points turned by it): the sensor frame turned so that up is +z."""
+    if sensor_up not in UP_TURNS:
+        raise ConfigError(f"sensor_up: expected one of {sorted(UP_TURNS)}, got {sensor_up!r}")
+    if sensor_up == "+z":  # no arithmetic: the z-up path stays bit for bit what it was
+        return np.eye(4), points_n3
+    R_33 = UP_TURNS[sensor_up]
+    return make_pose(R_33, np.zeros(3)), points_n3 @ R_33.T
 
 
 class Rectifier(Protocol):

@@ -5,8 +5,11 @@ forward, y left, z up; origin at the middle of the (rear) axle, see ``synth.moti
 and the sensor frame of :class:`synth.sensor.model.SensorModel` (x forward, y left, z up),
 written S below.
 
-NCLT layout: files use the city frame and S directly (points of ``velodyne_sync`` are in S; the
-ground truth is the pose of S, see ``synth/output/generate.py``). The mount is the platform's
+NCLT layout (the files' z-down conventions, as the NCLT devkit reads them: it plots -z, and
+KISS-ICP flips y and z of every scan and pose to get z up): points of ``velodyne_sync`` and
+``velodyne_hits.bin`` are in the velodyne frame ``FLIP S`` (x forward, y right, z down); the
+ground truth is its pose in the NED-like world ``FLIP city``, ``T = FLIP @ T_city_S @ FLIP``
+(see ``synth/output/generate.py``). Body = sensor: the mount is the platform's
 ``T_body_sensor_44``.
 
 Oxford layout (Radar RobotCar conventions, :mod:`leader.data.formats.oxford`):
@@ -80,6 +83,16 @@ def oxford_body_sensor(lidar: str) -> F64:
     if lidar not in OXFORD_LIDARS:
         raise ConfigError(f"oxford lidar: expected one of {OXFORD_LIDARS}, got {lidar!r}")
     return compose(compose(T_body_vehicle(), oxford.extrinsic_pose(lidar)), FLIP_44)
+
+
+def nclt_sensor_poses(T_city_S_n44: ArrayLike) -> F64:
+    """Poses of the NCLT velodyne frame (FLIP S) in the NED-like world (FLIP city)."""
+    return compose(compose(FLIP_44, T_city_S_n44), FLIP_44)
+
+
+def nclt_points(points_n3: ArrayLike) -> F64:
+    """Points of S in the NCLT velodyne frame FLIP S (x forward, y right, z down): exact."""
+    return np.asarray(points_n3, dtype=np.float64) * np.diag(FLIP_44)[:3]
 
 
 def oxford_lidar_poses(T_city_S_n44: ArrayLike) -> F64:

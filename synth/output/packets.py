@@ -25,6 +25,7 @@ from leader.data.formats import hdl32e_pcap, nclt
 from leader.data.formats.base import I64
 from leader.data.formats.base import Scan as PointScan
 from leader.errors import ConfigError
+from synth.motion.mounts import nclt_points
 from synth.sensor.model import Scan, SensorModel, column_arrays
 
 BLOCKS = hdl32e_pcap.BLOCKS_PER_PACKET
@@ -64,7 +65,8 @@ def hits_packets(scan: Scan, model: SensorModel, time_us: int) -> list[nclt.Hits
 
 def rebuild_sync_scans(pcap: Path, out: Path, cut_deg: float | None = None,
                        progress: bool = True) -> list[Path]:
-    """``<out>/velodyne_sync/<utime>.bin`` for every revolution of an HDL-32E pcap (split by
+    """``<out>/velodyne_sync/<utime>.bin`` (z-down, as NCLT's; ``synth.motion.mounts``) for
+    every revolution of an HDL-32E pcap (split by
     :func:`leader.data.formats.hdl32e_pcap.split_revolutions`; revolutions without returns are
     skipped), named by their first firing; existing files are kept (resume)."""
     firings = hdl32e_pcap.decode_packets(hdl32e_pcap.read_pcap(pcap))
@@ -77,6 +79,7 @@ def rebuild_sync_scans(pcap: Path, out: Path, cut_deg: float | None = None,
         path = Path(out) / "velodyne_sync" / f"{int(revolution.time_us_c[0])}.bin"
         if not path.is_file():
             points = hdl32e_pcap.firing_points(revolution)
-            nclt.write_velodyne_sync(path, points.points, points.intensity, points.laser_id)
+            nclt.write_velodyne_sync(path, nclt_points(points.points), points.intensity,
+                                     points.laser_id)
         paths.append(path)
     return paths

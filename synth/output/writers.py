@@ -5,12 +5,13 @@ conventions) and is written atomically, so an existing file is a complete one. A
 three levels (:class:`DatasetWriter`): per frame (scans), per sequence (ground truth) and per
 dataset (splits, pose stats, extrinsics). Files:
 
-* ``nclt``: ``<seq>/velodyne_sync/<utime>.bin`` (points in the sensor frame S, 5 mm),
-  ``<seq>/velodyne_hits.bin`` (the same points as packets, one per HDL-32E data packet: 12
-  columns, stamped with the packet's first firing, as the NCLT devkit reads them),
+* ``nclt``: ``<seq>/velodyne_sync/<utime>.bin`` (points in the z-down velodyne frame FLIP S,
+  5 mm), ``<seq>/velodyne_hits.bin`` (the same points as packets, one per HDL-32E data packet:
+  12 columns, stamped with the packet's first firing, as the NCLT devkit reads them),
   ``<seq>/groundtruth_<seq>.csv`` (sensor poses at every trajectory sample, ~100 Hz),
   ``<seq>/velodyne_left_False.h5`` (sensor poses at the scan timestamps), ``train_split.txt``,
-  ``valid_split.txt``, ``NCLT_pose_stats.txt``. Body = sensor (the spec's convention).
+  ``valid_split.txt``, ``NCLT_pose_stats.txt``; poses in the NED-like world FLIP city. Body =
+  sensor (the spec's convention). Frames are those of :mod:`synth.motion.mounts`.
 * ``oxford``: per lidar ``<seq>-radar-oxford-10k/<lidar>/<ts>.bin`` (planar float32, lidar
   frame L) and ``.png`` (raw columns: one per azimuth firing, ranges 2 mm), ``<lidar>.timestamps``;
   ``gps/ins.csv`` (INS poses, NED, UTM-sized, ~100 Hz), ``velodyne_left_False.h5`` (float64
@@ -29,7 +30,7 @@ dataset (splits, pose stats, extrinsics). Files:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -38,7 +39,13 @@ import numpy as np
 from leader.data.formats import ground_truth_h5, hdl32e_pcap, nclt, oxford, pose_stats, splits
 from leader.data.specs import DatasetSpec
 from leader.errors import ConfigError
-from synth.motion.mounts import T_ned_city, oxford_ins_poses, oxford_lidar_poses
+from synth.motion.mounts import (
+    T_ned_city,
+    nclt_points,
+    nclt_sensor_poses,
+    oxford_ins_poses,
+    oxford_lidar_poses,
+)
 from synth.output.npz import write_npz
 from synth.output.packets import hits_packets, scan_packets
 from synth.output.presets import DatasetPreset
@@ -112,6 +119,7 @@ class NcltWriter:
 
     def write_frame(self, frame: FrameScans) -> None:
         scan, t = frame.scans[self.mount.name], frame.time_us
+        scan = replace(scan, points_n3=nclt_points(scan.points_n3))
         nclt.write_velodyne_sync(self.ctx.spec.scan_path(self.ctx.root, frame.sequence.name, t),
                                  scan.points_n3, scan.intensity_n, scan.laser_id_n)
         nclt.write_velodyne_hits(self.hits(frame.sequence).piece(t),
@@ -125,14 +133,18 @@ class NcltWriter:
         raw = spec.sequence_dir(root, seq.name) / spec.ground_truth.raw_file.format(
             sequence=seq.name)
         if not raw.is_file():
-            nclt.write_groundtruth_csv(raw, seq.trajectory.times_us, seq.sensor_trajectory(T_bs))
+            nclt.write_groundtruth_csv(raw, seq.trajectory.times_us,
+                                       nclt_sensor_poses(seq.sensor_trajectory(T_bs)))
         h5 = spec.ground_truth_path(root, seq.name)
         if not h5.is_file():
-            ground_truth_h5.write_sgloc_h5(h5, seq.frame_times_us, seq.sensor_poses(T_bs))
+            ground_truth_h5.write_sgloc_h5(h5, seq.frame_times_us, self.poses(seq))
+
+    def poses(self, seq: SequencePlan) -> np.ndarray:
+        """Exact poses of the velodyne frame at the frame timestamps (NED-like world)."""
+        return nclt_sensor_poses(seq.sensor_poses(self.mount.T_body_sensor_44))
 
     def write_dataset(self, seqs: list[SequencePlan]) -> None:
-        T_bs = self.mount.T_body_sensor_44
-        _write_splits_and_stats(self.ctx, seqs, lambda s: s.sensor_poses(T_bs))
+        _write_splits_and_stats(self.ctx, seqs, self.poses)
 
 
 # ----------------------------------------------------------------------------- oxford

@@ -10,6 +10,11 @@ A record is x, y, z as little-endian UNSIGNED uint16, then uint8 intensity and u
 metres = raw * 0.005 - 100, so [-100, 227.675] m is representable. Reading the coordinates as
 signed int16 (as two public loaders do) turns every value >= +63.84 m into value - 327.68 m.
 
+Frames: scan points are in the Velodyne frame with z DOWN (x forward, y right): the devkit's
+viewer plots -z and KISS-ICP flips y and z of every scan to get z up, and the Velodyne's
+body extrinsic below has a roll of 0.8 deg in the z-down body frame. Specs say so with
+``[rectification] sensor_up = "-z"``, which the ground rectification turns up first.
+
 Ground-truth poses are body poses (NED-like, z down), R = Rz(heading) Ry(pitch) Rx(roll). The
 relocalization references pair every scan with the nearest ground-truth row and apply no
 body->Velodyne extrinsic; :data:`BODY_TO_VELODYNE_XYZRPY` is provided but applied nowhere by
