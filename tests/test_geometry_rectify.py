@@ -15,6 +15,8 @@ from leader.errors import ConfigError, GeometryError
 from leader.geometry.rectify import (
     PATCHWORK_FIELDS,
     UP_TURNS,
+    PlaneFit,
+    Rectification,
     RectifyConfig,
     estimate_ground_plane,
     make_rectifier,
@@ -118,7 +120,68 @@ def test_transform_makes_the_plane_z0_and_keeps_sensor_on_axis(n: tuple, d: floa
     assert np.abs(transform(lifted, on_plane)[:, 2] - 0.1).max() < 1e-9
 
 
+# Each config at a bound of RectifyConfig's validation: (the fields set, accepted).
+CONFIG_BOUNDS = [
+    ({"min_range": 0.0}, True), ({"min_range": 0.5}, True), ({"min_range": -0.1}, False),
+    ({"min_range": 80.0, "max_range": 80.0}, False), ({"ransac_distance": 0.0}, False),
+    ({"ransac_n": 3, "ransac_max_points": 3}, True), ({"ransac_max_points": 0}, True),
+    ({"ransac_max_points": 2}, False), ({"ransac_iterations": 1}, True),
+    ({"ransac_iterations": 0}, False), ({"refine_iterations": 1}, True),
+    ({"refine_iterations": 0}, False), ({"min_ground_points": 3}, True),
+    ({"min_ground_points": 2}, False), ({"max_tilt_deg": 89.9}, True),
+    ({"max_tilt_deg": 90.0}, False), ({"max_tilt_deg": 0.0}, False),
+    ({"max_tilt_deg": 0.1}, True), ({"min_sensor_height": 5.0}, False),
+    ({"min_sensor_height": 4.9}, True), ({"sensor_height": 0.0}, False),
+    ({"sensor_height": 0.01}, True), ({"num_rings_of_interest": 4}, True),
+    ({"num_rings_of_interest": 5}, False), ({"ground_z": math.inf}, False),
+]
+
+
+@pytest.mark.parametrize(("fields", "accepted"), CONFIG_BOUNDS)
+def test_config_validation_at_its_bounds(fields: dict, accepted: bool) -> None:
+    if accepted:
+        config = RectifyConfig(**fields)
+        assert all(getattr(config, k) == v for k, v in fields.items())
+    else:
+        with pytest.raises(ConfigError, match="RectifyConfig: invalid"):
+            RectifyConfig(**fields)
+
+
+def test_defaults_are_the_authors_settings_and_the_documented_bounds() -> None:
+    """The authors' RANSAC (distance 0.1 m, 3 points, 100 iterations for NCLT), the ground
+    half a 0.2 m voxel up, and the plausibility bounds the fallback messages name."""
+    c = RectifyConfig()
+    assert (c.ransac_distance, c.ransac_n, c.ransac_iterations) == (0.1, 3, 100)
+    assert (c.ground_z, c.sensor_up, c.ransac_backend, c.seed) == (0.1, "+z", "numpy", 0)
+    assert (c.min_ground_points, c.max_tilt_deg) == (100, 30.0)
+    assert (c.min_sensor_height, c.max_sensor_height) == (0.2, 5.0)
+    assert (c.refine_least_squares, c.canonical_yaw, c.refine_iterations) == (True, True, 10)
+
+
+def test_records_are_frozen() -> None:
+    import dataclasses
+
+    plane = PlaneFit(E_Z.copy(), 1.8, 200, 150, True)
+    rect = Rectification(np.eye(4), np.zeros((0, 3)), True, 0)
+    rectifiers = [make_rectifier(name) for name in ("patchwork", "height", "none")]
+    for record, name in ((RectifyConfig(), "seed"), (plane, "d"), (rect, "ok"),
+                         *((r, "config") for r in rectifiers)):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(record, name, 1)
+
+
+def test_tilt_of_a_normal_rounded_past_one_is_zero() -> None:
+    """|n_z| can round to 1 + 2e-16: the tilt clamps the cosine instead of failing in acos."""
+    plane = PlaneFit(np.array([0.0, 0.0, 1.0000000000000002]), 1.8, 200, 150, True)
+    assert plane.tilt_deg == 0.0
+
+
 def test_degenerate_planes_raise() -> None:
+    with pytest.raises(GeometryError, match="n_3"):
+        minimal_rotation([0.0, 1.0])  # not a 3-vector
+    with pytest.raises(GeometryError, match="n_3"):
+        minimal_rotation([1e-12, 0.0, 0.0])  # a norm of exactly 1e-12 is too short
+    assert is_rotation(minimal_rotation([2e-12, 0.0, 0.0]))
     with pytest.raises(GeometryError, match="n_3"):
         plane_to_transform([0.0, 0.0, 0.0], 1.0)
     with pytest.raises(GeometryError, match="n_3"):
@@ -227,8 +290,25 @@ def test_no_state_carries_over_between_scans_and_no_banner(capfd) -> None:
     first = rectify(scan_a.points_n3, config)
     rectify(scan_b.points_n3, config)
     assert np.array_equal(rectify(scan_a.points_n3, config).T_plane_44, first.T_plane_44)
-    out = capfd.readouterr().out
-    assert "INITIALIZATION" not in out and "RNR" not in out
+    print("after the fits", flush=True)  # stdout is back where it was, and stderr untouched
+    captured = capfd.readouterr()
+    assert "INITIALIZATION" not in captured.out and "RNR" not in captured.out
+    assert "after the fits" in captured.out and "after the fits" not in captured.err
+
+
+def test_refit_inliers_are_strictly_within_the_distance_and_three_points_refit() -> None:
+    """segment_plane's inlier rule (distance < threshold, a point exactly at it is out), and a
+    refit from as few as three inliers (the plane through them exactly)."""
+    rng = np.random.default_rng(3)
+    flat_n3 = np.column_stack([rng.uniform(-9, 9, (50, 2)), np.zeros(50)])
+    points_n3 = np.vstack([flat_n3, [[1.0, 2.0, 0.1]]])  # exactly at the 0.1 m threshold
+    n_3, d, inliers_k = refine_plane(points_n3, E_Z, 0.0, 0.1, 10)
+    assert np.array_equal(inliers_k, np.arange(50)) and abs(d) < 1e-12
+    n_3, d, inliers_k = ransac_plane(points_n3, RectifyConfig(ransac_max_points=0))
+    assert np.array_equal(inliers_k, np.arange(50))  # RANSAC's own inlier rule, the same
+    three_n3 = np.array([[0.0, 0.0, 0.01], [5.0, 0.0, 0.02], [0.0, 5.0, 0.03]])
+    n_3, d, inliers_k = refine_plane(three_n3, E_Z, 0.0, 0.1, 10)
+    assert len(inliers_k) == 3 and np.abs(three_n3 @ n_3 + d).max() < 1e-12
 
 
 @pytest.mark.parametrize(("canonical_yaw", "reason"),
@@ -354,3 +434,22 @@ def test_ransac_backends_find_the_plane_among_outliers(backend: str, max_points:
         again = ransac_plane(pts, config)
         assert np.array_equal(again[0], ransac_plane(pts, config)[0])
         assert np.array_equal(again[2], inliers)
+
+
+def test_plausibility_bounds_are_inclusive_and_the_cosine_is_clamped() -> None:
+    from leader.geometry.rectify import _implausible
+
+    config = RectifyConfig()
+    assert _implausible(E_Z, 0.2, config) == "" and _implausible(E_Z, 5.0, config) == ""
+    assert "sensor height" in _implausible(E_Z, 5.01, config)
+    assert "sensor height" in _implausible(E_Z, 0.19, config)
+    assert _implausible(np.array([0.0, 0.0, 1.0000000000000002]), 1.8, config) == ""
+
+
+def test_intensities_must_match_the_points_and_fallbacks_carry_no_plane() -> None:
+    scan = synthetic_scan(1)
+    with pytest.raises(GeometryError, match="intensity_n"):
+        rectify(scan.points_n3, RectifyConfig(), np.zeros(len(scan.points_n3) - 1))
+    plane = estimate_ground_plane(scan.points_n3[:50], RectifyConfig())  # too few points
+    assert not plane.ok and (plane.d, plane.n_ground, plane.n_inliers) == (0.0, 0, 0)
+    assert make_rectifier("none")(scan.points_n3).n_ground == 0
