@@ -174,6 +174,7 @@ def test_cli_eval_on_cpu_writes_the_timing_split(dataset, tmp_path):
     for r in solved:
         stages = [float(r[f"{k}_ms"]) for k in ("preprocess", "network", "select", "solve")]
         assert all(s > 0 for s in stages)
-        assert sum(stages) == pytest.approx(float(r["time_ms"]), abs=0.02)
+        # each of the five numbers is written to 0.01 ms: their roundings add up to 0.025 ms
+        assert sum(stages) == pytest.approx(float(r["time_ms"]), abs=5 * 0.005 + 1e-9)
         q = np.array([float(r[k]) for k in ("qw", "qx", "qy", "qz")])
         assert np.linalg.norm(q) == pytest.approx(1.0) and q[0] >= 0
