@@ -64,7 +64,9 @@ class DemoConfig:
     # nearest to it (54-56 on nclt-tiny's 144-150 frames with their copies, 109 on oxford-tiny's
     # 74; with the ground and 2,590 steps, 35 epochs there gave 2.22 m mean error, 70 gave
     # 1.46 m in 609 s; BENCHMARKS.md, "Worlds the recipe was never tuned on"). 0: train.epochs.
-    # A slow machine runs fewer (time_budget_s below).
+    # A slow machine runs fewer (time_budget_s below). 70 epochs (~5,100 steps) bought nothing
+    # on worlds 0-2 and ran 13-15 minutes: the test error is one of generalisation, not of fit
+    # (BENCHMARKS.md, "More steps, and the residual on the training frames themselves").
     train_steps: int = DEMO_TRAIN_STEPS
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
@@ -82,7 +84,8 @@ class DemoConfig:
     # the training drives and the relocalized poses lean towards the training scans. Over nine
     # runs on worlds 0-2 (training seeds 20 and 21, and the demo itself) the wider copies cut
     # the average median from 0.89 to 0.81 m, the mean from 1.01 to 0.92 m and the residual
-    # from 2.58 to 2.40 m, each better on 7 of 9 runs (BENCHMARKS.md).
+    # from 2.58 to 2.40 m, each better on 7 of 9 runs (BENCHMARKS.md). N(0, 1.5 m) was worse
+    # on worlds 0 and 2 (average median 0.554 against 0.495 m over two draws of 1 m).
     augment: AugmentConfig = field(default_factory=lambda: DEMO_AUGMENT)
     # Chance that a training sample is replaced, in an epoch, by a moved copy drawn for that
     # epoch (DataConfig.fresh_copy_prob), preprocessed by one DataLoader worker beside the step.

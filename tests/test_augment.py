@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import FrozenInstanceError, replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from leader.data.augment import AugmentConfig, draw_motion, move_sensor
+from leader.data.augment import NO_AUGMENT, AugmentConfig, draw_motion, move_sensor
 from leader.errors import ConfigError
 from leader.geometry.se3 import make_pose, rot_z, transform
 
@@ -40,6 +42,35 @@ def test_motion_is_reproducible_and_spans_the_circle():
 def test_bad_config_is_rejected():
     with pytest.raises(ConfigError, match="copies"):
         AugmentConfig(copies=-1)
+    for bad in ({"xy_sigma_m": -0.01}, {"z_sigma_m": -1e-9}):
+        with pytest.raises(ConfigError, match="sigmas must be >= 0"):
+            AugmentConfig(**bad)
+    still = AugmentConfig(copies=0, xy_sigma_m=0.0, z_sigma_m=0.0)  # the bounds themselves
+    np.testing.assert_array_equal(draw_motion(replace(still, full_yaw=False), 0, 3), np.eye(4))
+
+
+def test_defaults_and_frozen_config():
+    assert AugmentConfig() == NO_AUGMENT
+    assert (NO_AUGMENT.copies, NO_AUGMENT.full_yaw, NO_AUGMENT.xy_sigma_m, NO_AUGMENT.z_sigma_m,
+            NO_AUGMENT.seed) == (0, True, 0.5, 0.1, 0)
+    with pytest.raises(FrozenInstanceError):
+        NO_AUGMENT.copies = 2  # type: ignore[misc]
+
+
+def test_motion_offsets_are_centred_on_the_recorded_sensor():
+    shifts = np.array([draw_motion(AugmentConfig(), 0, t)[:3, 3] for t in range(400)])
+    assert np.abs(shifts[:, :2].mean(axis=0)).max() < 0.1  # 0.5 m std / sqrt(400) = 0.025
+    assert abs(shifts[:, 2].mean()) < 0.03
+
+
+def test_motion_seed_takes_every_timestamp_modulo_2_pow_63():
+    cfg = AugmentConfig()
+    # a negative timestamp is a valid seed: it wraps onto t + 2^63
+    np.testing.assert_array_equal(draw_motion(cfg, 0, -5), draw_motion(cfg, 0, 2**63 - 5))
+    # timestamps a few units apart are different draws
+    assert not np.allclose(draw_motion(cfg, 0, 7), draw_motion(cfg, 0, 7 + 126))
+    assert not np.allclose(draw_motion(cfg, 0, 7), draw_motion(cfg, 1, 7))
+    assert not np.allclose(draw_motion(cfg, 0, 7), draw_motion(replace(cfg, seed=1), 0, 7))
 
 
 def test_prepare_samples_adds_cached_copies(tmp_path):

@@ -163,3 +163,20 @@ def test_yaw_study_exact_on_and_off_grid(fitted):
         assert row.pose_translation_change_m < 1e-6 and row.pose_rotation_change_deg < 1e-4
         assert abs(row.residual_median_m - row.base_residual_median_m) < 1e-5
         assert row.residual_median_m < 0.5  # the fitted scan: decimetres
+
+
+def test_yaw_study_residuals_are_against_the_reference_pose(fitted):
+    from dataclasses import FrozenInstanceError
+
+    from leader.eval.yaw import yaw_study
+
+    reloc, scan, _ = fitted
+    # a ground truth 3 m beside the true pose: every residual is ~3 m, not the fit's decimetres
+    moved_gt = make_pose(np.eye(3), [0.0, 3.0, 0.0]) @ T_GT
+    far = yaw_study(reloc, scan, [90.0], moved_gt)[0]
+    assert 2.5 < far.base_residual_median_m < 3.5 and 2.5 < far.residual_median_m < 3.5
+    # no ground truth: residuals against the un-turned prediction itself
+    own = yaw_study(reloc, scan, [90.0])[0]
+    assert own.base_residual_median_m < far.base_residual_median_m - 2.0
+    with pytest.raises(FrozenInstanceError):
+        own.angle_deg = 1.0  # type: ignore[misc]
