@@ -39,8 +39,10 @@ def check_scan_pairing(ctx: CheckContext, seq: SequenceData) -> list[Finding]:
         return out
     unposed = int((~np.isin(scans, poses)).sum())
     outside = scans[(scans < poses[0]) | (scans > poses[-1])]
-    j = np.clip(np.searchsorted(poses, scans), 1, max(poses.size - 1, 1))
-    gap_s = np.minimum(np.abs(poses[j] - scans), np.abs(scans - poses[j - 1])) / 1e6
+    # the nearest pose is the first one at or after the scan, or the one before it
+    after = np.minimum(np.searchsorted(poses, scans), poses.size - 1)
+    before = np.maximum(after - 1, 0)
+    gap_s = np.minimum(np.abs(poses[after] - scans), np.abs(scans - poses[before])) / 1e6
     out.append(finding("scan_pairing", Severity.INFO,
                        f"{scans.size} scans, {scans.size - unposed} with a pose; largest "
                        f"scan-to-pose gap {gap_s.max():.3f} s", sequence=seq.name,
