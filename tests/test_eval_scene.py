@@ -13,16 +13,20 @@ import torch
 from leader.data.learning import TrainingSample
 from leader.eval.scene import median_errors, scene_errors
 from leader.model import LeaderNet, make_config
-from leader.pose import selection_size
 from leader.preprocess import PreprocessConfig, preprocess_scan
 from tests import scenes
 
 PRE = PreprocessConfig(rectifier="none")
 
 
+def _kept(n: int, ratio: float = 0.5, least: int = 50) -> int:
+    """How many voxels the selection keeps: k = max(min(least, N), int(ratio N))."""
+    return max(min(least, n), int(ratio * n))
+
+
 def _brute_reliable_median(err: np.ndarray, score: np.ndarray, ratio: float, least: int) -> float:
-    """Median error of the k highest scores, k = max(min(least, N), int(ratio N))."""
-    k = max(min(least, len(err)), int(ratio * len(err)))
+    """Median error of the k highest scores."""
+    k = _kept(len(err), ratio, least)
     ranked = sorted(range(len(err)), key=lambda i: (-score[i], i))
     return float(np.median(err[ranked[:k]]))
 
@@ -98,7 +102,7 @@ def test_scene_errors_are_those_of_the_eval_mode_output(network_and_samples):
     got = scene_errors(model, samples, loss="trr", select_ratio=0.5, min_points=50)
     # the middle scan (scale 2) holds both medians; errors are 2 (j + 1), j = 0 .. N - 1
     n = sizes[1]
-    k = selection_size(n, 0.5, 50)
+    k = _kept(n)
     assert got.scans == 3
     assert got.median_m == pytest.approx(2 * np.median(np.arange(1, n + 1)), rel=1e-4)
     assert got.reliable_median_m == pytest.approx(2 * np.median(np.arange(1, k + 1)), rel=1e-4)
@@ -110,7 +114,7 @@ def test_scene_errors_use_the_losss_reliability(network_and_samples):
     # the matching loss reads -u as reliability: its reliable half is the worst half here
     got = scene_errors(model, samples, loss="matching", select_ratio=0.5, min_points=50)
     n = sizes[1]
-    k = selection_size(n, 0.5, 50)
+    k = _kept(n)
     assert got.reliable_median_m == pytest.approx(2 * np.median(np.arange(n - k + 1, n + 1)),
                                                   rel=1e-4)
     model.eval()

@@ -41,10 +41,9 @@ def test_fc_block_is_linear_bn_act_plus_a_linear_skip():
 
 
 def _zero_second_conv(block: ResidualBlock, beta: float) -> None:
+    assert block.conv2.bias is None  # the BatchNorm after it carries the bias
     with torch.no_grad():
         block.conv2.weight.zero_()
-        if getattr(block.conv2, "bias", None) is not None:
-            block.conv2.bias.zero_()
         block.norm2.module.bias.fill_(beta)
 
 
