@@ -189,6 +189,9 @@ def train_command(
                                               min=0)] = 0,
     grad_clip: Annotated[float, typer.Option(
         help="Scale gradients down to this global L2 norm (0: no clipping).", min=0.0)] = 0.0,
+    weight_decay: Annotated[float, typer.Option(
+        help="AdamW's decoupled weight decay of the kernels and matrices (0: Adam, the "
+             "paper's).", min=0.0)] = 0.0,
     seed: int = 20,
     max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).",
                                            min=0)] = 0,
@@ -263,7 +266,8 @@ def train_command(
                          batch_size=batch_size, lr=lr, lr_gamma=lr_gamma,
                          schedule=schedule.value, warmup_steps=warmup_steps, seed=seed,
                          coordinate_scale=coordinate_scale, device=device, max_steps=max_steps,
-                         precision=precision.value, grad_clip=grad_clip)
+                         precision=precision.value, grad_clip=grad_clip,
+                         weight_decay=weight_decay)
     pre = preprocess_config_for(spec, rectifier=rectifier.value, projection=ProjectionConfig(
         voxel_size=voxel_size, azimuth_bins=azimuth_bins), ground_clearance=ground_clearance)
     data = DataConfig(every=every, center_mode=center.value,
@@ -375,6 +379,9 @@ def demo(
     augment_xy_sigma: Annotated[float | None, typer.Option(
         help="Std of the horizontal sensor move of each moved copy, m (default: the demo's "
              "1; AugmentConfig's is 0.5).", min=0.0, show_default=False)] = None,
+    weight_decay: Annotated[float | None, typer.Option(
+        help="AdamW's weight decay of the kernels and matrices (default: the demo's 0.15; "
+             "0: Adam, as the paper trains).", min=0.0, show_default=False)] = None,
     time_budget: Annotated[float | None, typer.Option(
         help="Wall-clock budget of the whole demo, s: training ends early when the rest "
              "would not fit (default: 900; 0: none).", min=0.0, show_default=False)] = None,
@@ -398,7 +405,9 @@ def demo(
     augment = base.augment if augment_xy_sigma is None else replace(
         base.augment, xy_sigma_m=augment_xy_sigma)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
-                  train=replace(base.train, epochs=epochs or base.train.epochs),
+                  train=replace(base.train, epochs=epochs or base.train.epochs,
+                                weight_decay=base.train.weight_decay if weight_decay is None
+                                else weight_decay),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
                   augment=augment,

@@ -25,7 +25,7 @@ from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig, TrainResult
 from leader.train.budget import TimeBudget
 
-DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=55)  # see DemoConfig.train and .augment
+DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=55, weight_decay=0.15)  # see DemoConfig.train
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
 DEMO_AUGMENT = AugmentConfig(copies=1, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
@@ -58,6 +58,12 @@ class DemoConfig:
     # worlds (average median 0.924 against 0.921 m). Without the ground (ground_clearance
     # below) a step takes 0.6x the time, so the demo trains 4,040 steps instead of 2,590 in
     # about the time those took: 55 epochs over twice the samples (one moved copy per scan).
+    # AdamW's decoupled weight decay (0.15, on the kernels and matrices only), not the paper's
+    # Adam: the test error is one of generalisation, and on worlds 0-4 the decay lowered the
+    # selected-half residual on every world (by 5-28 %), the average median from 0.56 / 0.66 m
+    # (two runs of Adam) to 0.50 m and the mean from 0.70 / 0.76 to 0.56 m; 0.05 did less
+    # (BENCHMARKS.md, "Weight decay"). An average of the weights (EMA) bought nothing: the
+    # cosine's end already averages them.
     train: TrainConfig = DEMO_RECIPE
     # The training budget in steps, not epochs: the demo's time is set by its steps, and a
     # preset's training split may hold any number of frames. Training runs the whole epochs

@@ -160,13 +160,13 @@ def test_checkpoint_with_wrong_weight_shapes_is_one_clear_error(tmp_path):
 
 
 def _train_configs(paths, monkeypatch, *extra: str) -> dict:
-    """The (data, pre) configurations ``leader train`` hands to the workflow for ``extra``."""
+    """The (config, data, pre) ``leader train`` hands to the workflow for ``extra``."""
     import leader.train.workflow as workflow
 
     seen = {}
 
     def capture(spec, root, out, config, data, pre, **kwargs):
-        seen.update(data=data, pre=pre)
+        seen.update(config=config, data=data, pre=pre)
         raise SystemExit(0)
 
     monkeypatch.setattr(workflow, "train_on_dataset", capture)
@@ -194,6 +194,14 @@ def test_train_passes_the_augmentation_offsets(paths, monkeypatch):
     assert bad.exit_code == 2 and "augment-xy-sigma" in bad.output
 
 
+def test_train_passes_the_weight_decay(paths, monkeypatch):
+    assert _train_configs(paths, monkeypatch, "--weight-decay", "0.05")["config"].weight_decay \
+        == 0.05
+    assert _train_configs(paths, monkeypatch)["config"].weight_decay == 0.0  # the paper's Adam
+    bad = CliRunner().invoke(cli.app, train_args(paths, "--weight-decay", "-1"))
+    assert bad.exit_code == 2 and "weight-decay" in bad.output
+
+
 @pytest.fixture
 def demo_configs(monkeypatch) -> list:
     """The DemoConfig of every `leader demo` invoked in the test, which then stops."""
@@ -218,11 +226,13 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert seen[-1] == demo.DemoConfig()
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--epochs", "3",
                                      "--voxel-size", "0.2", "--azimuth-bins", "1024",
-                                     "--fresh-copies", "0.25", "--augment-xy-sigma", "0.5"])
+                                     "--fresh-copies", "0.25", "--augment-xy-sigma", "0.5",
+                                     "--weight-decay", "0"])
     assert result.exit_code == 0, result.output
     cfg = seen[-1]
     assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins,
-            cfg.fresh_copies) == (3, 0.2, 1024, 0.25)
+            cfg.fresh_copies, cfg.train.weight_decay) == (3, 0.2, 1024, 0.25, 0.0)
+    assert cfg.train == dataclasses.replace(demo.DEMO_RECIPE, epochs=3, weight_decay=0.0)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert cfg.train_steps == 0  # --epochs replaces the step budget
@@ -239,6 +249,7 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert f"the demo's {grid.azimuth_bins};" in help_text
     assert f"the demo's {demo.DEMO_AUGMENT.xy_sigma_m:g};" in help_text
     assert f"the demo's {demo.DEMO_GROUND_CLEARANCE:g};" in help_text
+    assert f"the demo's {demo.DEMO_RECIPE.weight_decay:g};" in help_text
 
 
 def test_demo_ground_options(tmp_path, demo_configs):

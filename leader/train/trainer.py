@@ -74,6 +74,7 @@ class TrainConfig:
     checkpoint_every: int = 0  # also save the state every this many steps (0: per epoch)
     precision: str = "fp32"  # | "bf16" (autocast, for CUDA) | "fp64" (leader.train.precision)
     grad_clip: float = 0.0  # scale gradients down to this global L2 norm (0: no clipping)
+    weight_decay: float = 0.0  # AdamW's decoupled decay of the kernels and matrices (0: Adam)
 
     def __post_init__(self) -> None:
         get_loss(self.loss)
@@ -85,6 +86,8 @@ class TrainConfig:
             raise ConfigError("warmup_steps must be >= 0 and final_lr_ratio in [0, 1]")
         if not self.grad_clip >= 0:
             raise ConfigError(f"grad_clip must be >= 0 (0: off), got {self.grad_clip}")
+        if not self.weight_decay >= 0:
+            raise ConfigError(f"weight_decay must be >= 0 (0: off), got {self.weight_decay}")
         check_precision(self.precision)
 
     def total_steps(self, num_samples: int) -> int:
@@ -213,7 +216,7 @@ def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
     model = LeaderNet(make_config(config.preset, coordinate_scale=config.coordinate_scale,
                                   projection=preprocess.projection))
     model.to(device, weight_dtype(config.precision)).train()
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    opt = make_optimizer(model, config)
     source = _source(samples, model, config, ctx, extras.loader)
     planned = config.total_steps_of(len(source.global_batches(0)))
     sched = make_schedule(config.schedule, opt, gamma=config.lr_gamma, total_steps=planned,
@@ -231,6 +234,20 @@ def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
     _save_model(run, preprocess, scene_center, p)
     ctx.barrier()
     return TrainResult(model.eval(), out / MODEL_FILE, p.losses, p.step, planned)
+
+
+def make_optimizer(model: torch.nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
+    """Adam (paper sec. 4.1), or AdamW when ``config.weight_decay`` > 0.
+
+    The decay shrinks only the convolution kernels and linear matrices (tensors of two or more
+    dimensions): BatchNorm scales and the biases set offsets and scales, not capacity.
+    """
+    if not config.weight_decay:
+        return torch.optim.Adam(model.parameters(), lr=config.lr)
+    params = list(model.parameters())
+    groups = [{"params": [q for q in params if q.ndim >= 2], "weight_decay": config.weight_decay},
+              {"params": [q for q in params if q.ndim < 2], "weight_decay": 0.0}]
+    return torch.optim.AdamW(groups, lr=config.lr)
 
 
 def _check_config_file(out: Path, config: TrainConfig, force: bool, ctx: DistContext) -> None:
