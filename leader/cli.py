@@ -362,7 +362,11 @@ def demo(
     preset: Annotated[str, typer.Option(
         help="Synthetic dataset preset (`leader synth-presets`), read in its own layout.")
     ] = "nclt-tiny",
-    seed: int = 0,
+    seed: Annotated[int, typer.Option(help="Seed of the synthetic world (city, drives).")] = 0,
+    train_seed: Annotated[int | None, typer.Option(
+        help="Seed of the training run: initial weights and batch order "
+             "(default: the demo's 20). Vary it to measure the spread of a result.",
+        show_default=False)] = None,
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs of the tiny network (default: the whole epochs nearest to "
              "the demo's 4,040 steps: 54-55 on nclt-tiny, 109 on oxford-tiny).",
@@ -406,6 +410,7 @@ def demo(
         base.augment, xy_sigma_m=augment_xy_sigma)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
                   train=replace(base.train, epochs=epochs or base.train.epochs,
+                                seed=base.train.seed if train_seed is None else train_seed,
                                 weight_decay=base.train.weight_decay if weight_decay is None
                                 else weight_decay),
                   train_steps=0 if epochs else base.train_steps,

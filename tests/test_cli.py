@@ -227,12 +227,14 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--epochs", "3",
                                      "--voxel-size", "0.2", "--azimuth-bins", "1024",
                                      "--fresh-copies", "0.25", "--augment-xy-sigma", "0.5",
-                                     "--weight-decay", "0"])
+                                     "--weight-decay", "0", "--train-seed", "21"])
     assert result.exit_code == 0, result.output
     cfg = seen[-1]
     assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins,
-            cfg.fresh_copies, cfg.train.weight_decay) == (3, 0.2, 1024, 0.25, 0.0)
-    assert cfg.train == dataclasses.replace(demo.DEMO_RECIPE, epochs=3, weight_decay=0.0)
+            cfg.fresh_copies, cfg.train.weight_decay, cfg.train.seed, cfg.seed
+            ) == (3, 0.2, 1024, 0.25, 0.0, 21, 0)
+    assert cfg.train == dataclasses.replace(demo.DEMO_RECIPE, epochs=3, weight_decay=0.0,
+                                            seed=21)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert cfg.train_steps == 0  # --epochs replaces the step budget
@@ -250,6 +252,7 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert f"the demo's {demo.DEMO_AUGMENT.xy_sigma_m:g};" in help_text
     assert f"the demo's {demo.DEMO_GROUND_CLEARANCE:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.weight_decay:g};" in help_text
+    assert f"the demo's {demo.DEMO_RECIPE.seed})." in help_text
 
 
 def test_demo_ground_options(tmp_path, demo_configs):
