@@ -62,8 +62,10 @@ class DemoConfig:
     # Adam: the test error is one of generalisation, and on worlds 0-4 the decay lowered the
     # selected-half residual on every world (by 5-28 %), the average median from 0.56 / 0.66 m
     # (two runs of Adam) to 0.50 m and the mean from 0.70 / 0.76 to 0.56 m; 0.05 did less
-    # (BENCHMARKS.md, "Weight decay"). An average of the weights (EMA) bought nothing: the
-    # cosine's end already averages them.
+    # (BENCHMARKS.md, "Weight decay"). Over training seeds 20-22 on worlds 0-2 the residual
+    # gain held on every world, the median's not on world 0; 0.3 was inside that spread
+    # (better on three worlds of five, worse on two). An average of the weights (EMA) bought
+    # nothing: the cosine's end already averages them.
     train: TrainConfig = DEMO_RECIPE
     # The training budget in steps, not epochs: the demo's time is set by its steps, and a
     # preset's training split may hold any number of frames. Training runs the whole epochs
