@@ -192,6 +192,9 @@ def train_command(
     weight_decay: Annotated[float, typer.Option(
         help="AdamW's decoupled weight decay of the kernels and matrices (0: Adam, the "
              "paper's).", min=0.0)] = 0.0,
+    dropout: Annotated[float, typer.Option(
+        help="Dropout between the two convolutions of every encoder residual block, in "
+             "training only (0: none, the paper's).", min=0.0, max=0.99)] = 0.0,
     seed: int = 20,
     max_steps: Annotated[int, typer.Option(help="Stop after this many steps (0: no cap).",
                                            min=0)] = 0,
@@ -267,7 +270,7 @@ def train_command(
                          schedule=schedule.value, warmup_steps=warmup_steps, seed=seed,
                          coordinate_scale=coordinate_scale, device=device, max_steps=max_steps,
                          precision=precision.value, grad_clip=grad_clip,
-                         weight_decay=weight_decay)
+                         weight_decay=weight_decay, dropout=dropout)
     pre = preprocess_config_for(spec, rectifier=rectifier.value, projection=ProjectionConfig(
         voxel_size=voxel_size, azimuth_bins=azimuth_bins), ground_clearance=ground_clearance)
     data = DataConfig(every=every, center_mode=center.value,
@@ -380,12 +383,20 @@ def demo(
     fresh_copies: Annotated[float | None, typer.Option(
         help="Chance a training scan is replaced by a new moved copy each epoch (default: "
              "the demo's).", min=0.0, max=1.0, show_default=False)] = None,
+    augment_copies: Annotated[int | None, typer.Option(
+        help="Moved copies of each training scan, kept with their maps (default: the demo's "
+             "1). The step budget stays, so more copies mean fewer epochs.", min=0,
+        show_default=False)] = None,
     augment_xy_sigma: Annotated[float | None, typer.Option(
         help="Std of the horizontal sensor move of each moved copy, m (default: the demo's "
              "1; AugmentConfig's is 0.5).", min=0.0, show_default=False)] = None,
     weight_decay: Annotated[float | None, typer.Option(
         help="AdamW's weight decay of the kernels and matrices (default: the demo's 0.15; "
              "0: Adam, as the paper trains).", min=0.0, show_default=False)] = None,
+    dropout: Annotated[float | None, typer.Option(
+        help="Dropout between the two convolutions of every encoder residual block, in "
+             "training only (default: the demo's 0).", min=0.0, max=0.99,
+        show_default=False)] = None,
     time_budget: Annotated[float | None, typer.Option(
         help="Wall-clock budget of the whole demo, s: training ends early when the rest "
              "would not fit (default: 900; 0: none).", min=0.0, show_default=False)] = None,
@@ -406,13 +417,16 @@ def demo(
     grid = base.projection
     projection = replace(grid, voxel_size=voxel_size or grid.voxel_size,
                          azimuth_bins=azimuth_bins or grid.azimuth_bins)
-    augment = base.augment if augment_xy_sigma is None else replace(
-        base.augment, xy_sigma_m=augment_xy_sigma)
+    augment = replace(base.augment,
+                      copies=base.augment.copies if augment_copies is None else augment_copies,
+                      xy_sigma_m=base.augment.xy_sigma_m if augment_xy_sigma is None
+                      else augment_xy_sigma)
     cfg = replace(base, dataset_preset=preset, seed=seed, projection=projection,
                   train=replace(base.train, epochs=epochs or base.train.epochs,
                                 seed=base.train.seed if train_seed is None else train_seed,
                                 weight_decay=base.train.weight_decay if weight_decay is None
-                                else weight_decay),
+                                else weight_decay,
+                                dropout=base.train.dropout if dropout is None else dropout),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
                   augment=augment,

@@ -202,6 +202,13 @@ def test_train_passes_the_weight_decay(paths, monkeypatch):
     assert bad.exit_code == 2 and "weight-decay" in bad.output
 
 
+def test_train_passes_the_dropout(paths, monkeypatch):
+    assert _train_configs(paths, monkeypatch, "--dropout", "0.1")["config"].dropout == 0.1
+    assert _train_configs(paths, monkeypatch)["config"].dropout == 0.0  # the paper's: none
+    bad = CliRunner().invoke(cli.app, train_args(paths, "--dropout", "1"))
+    assert bad.exit_code == 2 and "dropout" in bad.output
+
+
 @pytest.fixture
 def demo_configs(monkeypatch) -> list:
     """The DemoConfig of every `leader demo` invoked in the test, which then stops."""
@@ -236,6 +243,12 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert cfg.train == dataclasses.replace(demo.DEMO_RECIPE, epochs=3, weight_decay=0.0,
                                             seed=21)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
+    result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--augment-copies", "3",
+                                     "--dropout", "0.1"])
+    assert result.exit_code == 0, result.output
+    assert seen[-1] == dataclasses.replace(
+        demo.DemoConfig(), augment=dataclasses.replace(demo.DEMO_AUGMENT, copies=3),
+        train=dataclasses.replace(demo.DEMO_RECIPE, dropout=0.1))
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert cfg.train_steps == 0  # --epochs replaces the step budget
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--preset", "oxford-tiny"])

@@ -82,7 +82,7 @@ def test_the_defaults_are_the_papers_network():
     assert (enc.in_channels, enc.stem_channels, enc.stage_channels, enc.out_channels) == (
         3, (16, 32), (32, 64, 128, 256, 384), 512)
     assert (enc.blocks_per_stage, enc.stage5_dilation, enc.fusion_dilation, enc.total_stride,
-            enc.negative_slope, enc.cyclic) == (2, 2, 2, 16, 0.01, True)
+            enc.negative_slope, enc.cyclic, enc.dropout) == (2, 2, 2, 16, 0.01, True, 0.0)
     assert (reg.width, reg.heads, reg.layers, reg.negative_slope) == (512, 4, 5, 0.01)
     # 67.84 M (BENCHMARKS.md, "The `full` network"; the paper's count is 69.67 M).
     assert round(LeaderNet(make_config("full")).num_parameters() / 1e6, 2) == 67.84
@@ -164,6 +164,45 @@ def test_scene_coordinates_are_in_units_of_the_coordinate_scale(small_scan):
     torch.testing.assert_close(b.xyz_m3, 20.0 * a.xyz_m3)
     torch.testing.assert_close(b.u_m, a.u_m)
     torch.testing.assert_close(b.features_mc, a.features_mc)
+
+
+def test_dropout_acts_in_training_only_and_adds_no_weights(small_scan):
+    coords, feats = small_scan
+    torch.manual_seed(0)
+    net = LeaderNet(make_config("tiny"))
+    drop = dataclasses.replace(net.config.encoder, dropout=0.5)
+    twin = LeaderNet(dataclasses.replace(net.config, encoder=drop))
+    twin.load_state_dict(net.state_dict())  # the same weights: dropout has none
+    drops = [m for m in twin.modules() if isinstance(m, torch.nn.Dropout)]
+    assert len(drops) == 6 and all(m.p == 0.5 for m in drops)  # one per residual block
+    a, b = _run(net.eval(), coords, feats), _run(twin.eval(), coords, feats)
+    torch.testing.assert_close(b.xyz_m3, a.xyz_m3, rtol=0, atol=0)
+    torch.testing.assert_close(b.u_m, a.u_m, rtol=0, atol=0)
+    # In training mode it drops features: the outputs differ, and differ between two draws.
+    torch.manual_seed(1)
+    a, b = _run(net.train(), coords, feats), _run(twin.train(), coords, feats)
+    c = _run(twin, coords, feats)
+    assert not torch.allclose(a.features_mc, b.features_mc)
+    assert not torch.allclose(b.features_mc, c.features_mc)
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ConfigError, match=r"encoder\.dropout: expected in \[0, 1\)"):
+            EncoderConfig(dropout=bad)
+
+
+def test_a_training_run_builds_its_preset_with_its_dropout():
+    from leader.train import TrainConfig
+    from leader.train.trainer import network_config
+
+    grid = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)
+    config = TrainConfig(preset="tiny", coordinate_scale=20.0, dropout=0.2)
+    net = network_config(config, grid)
+    assert net == dataclasses.replace(
+        make_config("tiny", coordinate_scale=20.0, projection=grid),
+        encoder=dataclasses.replace(PRESETS["tiny"].encoder, dropout=0.2))
+    assert network_config(TrainConfig(preset="tiny"), grid) == make_config("tiny",
+                                                                            projection=grid)
+    with pytest.raises(ConfigError, match=r"dropout must be in \[0, 1\)"):
+        TrainConfig(dropout=1.0)
 
 
 def test_the_tiny_preset_is_the_one_every_cpu_number_was_measured_on():

@@ -40,12 +40,14 @@ class ResidualBlock(nn.Module):
     """Two cyclic k3 submanifold convolutions with a residual connection.
 
     A per-voxel linear projection aligns the skip path when the channel count changes.
+    ``dropout`` (training only) drops features between the two convolutions.
     """
 
     def __init__(self, in_channels: int, out_channels: int, dilation: int = 1,
-                 slope: float = 0.01, cyclic: bool = True) -> None:
+                 slope: float = 0.01, cyclic: bool = True, dropout: float = 0.0) -> None:
         super().__init__()
         self.conv1 = ConvBNAct(in_channels, out_channels, 3, 1, dilation, slope, cyclic)
+        self.drop = nn.Dropout(dropout) if dropout else None
         self.conv2 = SparseConv(out_channels, out_channels, 3, 1, dilation, cyclic=cyclic)
         self.norm2 = SparseBatchNorm(out_channels)
         self.skip = (None if in_channels == out_channels else
@@ -54,6 +56,9 @@ class ResidualBlock(nn.Module):
         self.act = SparseLeakyReLU(slope)
 
     def forward(self, x: SparseTensor) -> SparseTensor:
-        y = self.norm2(self.conv2(self.conv1(x)))
+        y = self.conv1(x)
+        if self.drop is not None:
+            y = y.with_feats(self.drop(y.feats))
+        y = self.norm2(self.conv2(y))
         skip = x if self.skip is None else self.skip(x)
         return self.act(y.with_feats(y.feats + skip.feats))

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from leader.errors import ConfigError
 from leader.model.blocks import ConvBNAct, FCBlock, ResidualBlock
 from leader.sparse import (
     SparseBatchNorm,
@@ -43,6 +44,13 @@ class EncoderConfig:
     cyclic: bool = True
     # Fixed scaling of the input features (r_xy, z, intensity) for conditioning.
     input_scale: tuple[float, ...] = (0.02, 0.1, 1.0)
+    # Dropout between the two convolutions of every residual block, in training only (wide
+    # residual networks' place for it); 0, the paper's, leaves the network as it was.
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.dropout < 1:
+            raise ConfigError(f"encoder.dropout: expected in [0, 1), got {self.dropout}")
 
     @property
     def total_stride(self) -> int:
@@ -59,7 +67,7 @@ class DownStage(nn.Module):
         self.conv = ConvBNAct(cin, cout, 2, stride, dilation, slope, cyc)
         self.pool = SparseMaxPool(2, stride, dilation, cyc)
         widths = [cin + cout] + [cout] * cfg.blocks_per_stage
-        self.blocks = nn.Sequential(*[ResidualBlock(a, cout, dilation, slope, cyc)
+        self.blocks = nn.Sequential(*[ResidualBlock(a, cout, dilation, slope, cyc, cfg.dropout)
                                       for a in widths[:-1]])
 
     def forward(self, x: SparseTensor) -> SparseTensor:
@@ -76,7 +84,8 @@ class FusionStage(nn.Module):
                                 SparseBatchNorm(out), SparseLeakyReLU(slope))
         self.fuse = nn.Sequential(SparseLinear(out + skip, out, bias=False),
                                   SparseBatchNorm(out), SparseLeakyReLU(slope))
-        self.blocks = nn.Sequential(*[ResidualBlock(out, out, cfg.fusion_dilation, slope, cyc)
+        self.blocks = nn.Sequential(*[ResidualBlock(out, out, cfg.fusion_dilation, slope, cyc,
+                                                    cfg.dropout)
                                       for _ in range(cfg.blocks_per_stage)])
 
     def forward(self, x: SparseTensor, skip: SparseTensor) -> SparseTensor:

@@ -17,7 +17,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,14 +27,14 @@ from torch.nn.parallel import DistributedDataParallel
 from tqdm import tqdm
 
 from leader.checkpoint import save_checkpoint
-from leader.config import to_dict
+from leader.config import ProjectionConfig, to_dict
 from leader.data.batch import ScanBatch
 from leader.data.learning import TrainingSample
 from leader.data.stream import CachedSamples, FreshSamples, LoaderConfig
 from leader.errors import ConfigError
 from leader.io import atomic_path, atomic_write_text
 from leader.loss import get_loss
-from leader.model import LeaderNet, make_config
+from leader.model import LeaderNet, NetworkConfig, make_config
 from leader.preprocess import PreprocessConfig
 from leader.runtime import tune_cpu_allocator
 from leader.train.budget import TimeBudget
@@ -75,6 +75,7 @@ class TrainConfig:
     precision: str = "fp32"  # | "bf16" (autocast, for CUDA) | "fp64" (leader.train.precision)
     grad_clip: float = 0.0  # scale gradients down to this global L2 norm (0: no clipping)
     weight_decay: float = 0.0  # AdamW's decoupled decay of the kernels and matrices (0: Adam)
+    dropout: float = 0.0  # EncoderConfig.dropout of the preset's encoder (0: none, as the paper)
 
     def __post_init__(self) -> None:
         get_loss(self.loss)
@@ -88,6 +89,8 @@ class TrainConfig:
             raise ConfigError(f"grad_clip must be >= 0 (0: off), got {self.grad_clip}")
         if not self.weight_decay >= 0:
             raise ConfigError(f"weight_decay must be >= 0 (0: off), got {self.weight_decay}")
+        if not 0 <= self.dropout < 1:
+            raise ConfigError(f"dropout must be in [0, 1) (0: off), got {self.dropout}")
         check_precision(self.precision)
 
     def total_steps(self, num_samples: int) -> int:
@@ -201,6 +204,13 @@ class TrainExtras:
     budget: TimeBudget | None = None  # end by this deadline (leader.train.budget)
 
 
+def network_config(config: TrainConfig, projection: ProjectionConfig) -> NetworkConfig:
+    """The network a training run builds: its preset on ``projection``, with its dropout."""
+    net = make_config(config.preset, coordinate_scale=config.coordinate_scale,
+                      projection=projection)
+    return replace(net, encoder=replace(net.encoder, dropout=config.dropout))
+
+
 def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
           scene_center: np.ndarray, out_dir: str | os.PathLike[str], progress: bool = True,
           monitor: Monitor | None = None, monitor_every: int = 0,
@@ -213,8 +223,7 @@ def train(config: TrainConfig, samples: Samples, preprocess: PreprocessConfig,
     _check_config_file(out, config, extras.force, ctx)
     torch.manual_seed(config.seed)
     device = ctx.device(config.device)
-    model = LeaderNet(make_config(config.preset, coordinate_scale=config.coordinate_scale,
-                                  projection=preprocess.projection))
+    model = LeaderNet(network_config(config, preprocess.projection))
     model.to(device, weight_dtype(config.precision)).train()
     opt = make_optimizer(model, config)
     source = _source(samples, model, config, ctx, extras.loader)
