@@ -372,7 +372,7 @@ def demo(
         show_default=False)] = None,
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs of the tiny network (default: the whole epochs nearest to "
-             "the demo's 4,040 steps: 54-55 on nclt-tiny, 109 on oxford-tiny).",
+             "the demo's 4,040 steps: 27-28 on nclt-tiny, 55 on oxford-tiny).",
         min=1, show_default=False)] = None,
     voxel_size: Annotated[float | None, typer.Option(
         help="Voxel size, m (default: the demo's 0.3; the paper's is 0.2).",
@@ -385,7 +385,7 @@ def demo(
              "the demo's).", min=0.0, max=1.0, show_default=False)] = None,
     augment_copies: Annotated[int | None, typer.Option(
         help="Moved copies of each training scan, kept with their maps (default: the demo's "
-             "1). The step budget stays, so more copies mean fewer epochs.", min=0,
+             "3). The step budget stays, so more copies mean fewer epochs.", min=0,
         show_default=False)] = None,
     augment_xy_sigma: Annotated[float | None, typer.Option(
         help="Std of the horizontal sensor move of each moved copy, m (default: the demo's "

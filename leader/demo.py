@@ -27,7 +27,7 @@ from leader.train.budget import TimeBudget
 
 DEMO_RECIPE = replace(CPU_RECIPE, lr=6e-3, epochs=55, weight_decay=0.15)  # see DemoConfig.train
 DEMO_PROJECTION = ProjectionConfig(voxel_size=0.3, azimuth_bins=672)  # see DemoConfig.projection
-DEMO_AUGMENT = AugmentConfig(copies=1, xy_sigma_m=1.0)  # see DemoConfig.augment
+DEMO_AUGMENT = AugmentConfig(copies=3, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
 DEMO_GROUND_CLEARANCE = 0.25  # see DemoConfig.ground_clearance
 DEMO_TRAIN_STEPS = 4040  # see DemoConfig.train_steps
@@ -57,7 +57,7 @@ class DemoConfig:
     # epochs on the coarser grid below fit in 15 minutes. 80 were a wash over the three demo
     # worlds (average median 0.924 against 0.921 m). Without the ground (ground_clearance
     # below) a step takes 0.6x the time, so the demo trains 4,040 steps instead of 2,590 in
-    # about the time those took: 55 epochs over twice the samples (one moved copy per scan).
+    # about the time those took: 55 epochs over one moved copy per scan, 28 over three.
     # AdamW's decoupled weight decay (0.15, on the kernels and matrices only), not the paper's
     # Adam: the test error is one of generalisation, and on worlds 0-4 the decay lowered the
     # selected-half residual on every world (by 5-28 %), the average median from 0.56 / 0.66 m
@@ -69,7 +69,7 @@ class DemoConfig:
     train: TrainConfig = DEMO_RECIPE
     # The training budget in steps, not epochs: the demo's time is set by its steps, and a
     # preset's training split may hold any number of frames. Training runs the whole epochs
-    # nearest to it (54-56 on nclt-tiny's 144-150 frames with their copies, 109 on oxford-tiny's
+    # nearest to it (27-28 on nclt-tiny's 144-150 frames with their copies, 55 on oxford-tiny's
     # 74; with the ground and 2,590 steps, 35 epochs there gave 2.22 m mean error, 70 gave
     # 1.46 m in 609 s; BENCHMARKS.md, "Worlds the recipe was never tuned on"). 0: train.epochs.
     # A slow machine runs fewer (time_budget_s below). 70 epochs (~5,100 steps) bought nothing
@@ -83,13 +83,18 @@ class DemoConfig:
     # and the selected-half residual by ~40 % (BENCHMARKS.md). The paper's grid:
     # ``leader demo --voxel-size 0.2 --azimuth-bins 1024 --epochs 50``.
     projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
-    # One moved copy of each training scan (sensor moved ~0.5 m, turned): the encoder's features
-    # are what fail on frames driven 0.5-2 m beside the training drives (a refitted head does
-    # not help, BENCHMARKS.md), and one copy at an equal step count cut the average median
-    # error over two training seeds on worlds 0-2 from 0.93 to 0.84 m (better on 4 of 6 runs).
-    # Three copies cost more passes over each recorded scan than they bought. The copies move
-    # N(0, 1 m) horizontally, not AugmentConfig's 0.5 m: the test drives pass 0.5-2.5 m beside
-    # the training drives and the relocalized poses lean towards the training scans. Over nine
+    # Three moved copies of each training scan (sensor moved ~1 m, turned): the encoder's
+    # features are what fail on frames driven 0.5-2 m beside the training drives (a refitted
+    # head does not help, BENCHMARKS.md), and one copy at an equal step count cut the average
+    # median error over two training seeds on worlds 0-2 from 0.93 to 0.84 m (better on 4 of 6
+    # runs). At the same 4,040 steps (28 epochs over four views of each scan instead of 55 over
+    # two), three copies against one over training seeds 20-22 on worlds 0-2 lowered the
+    # selected-half residual, the mean error and the spread over seeds (BENCHMARKS.md, "Three
+    # copies"); on the earlier, shorter recipe (15 epochs) three had cost more passes over each
+    # recorded scan than they bought. Worlds 3, 4 and oxford-tiny were measured with one.
+    # The copies move N(0, 1 m) horizontally, not AugmentConfig's 0.5 m: the test drives pass
+    # 0.5-2.5 m beside the training drives and the relocalized poses lean towards the training
+    # scans. Over nine
     # runs on worlds 0-2 (training seeds 20 and 21, and the demo itself) the wider copies cut
     # the average median from 0.89 to 0.81 m, the mean from 1.01 to 0.92 m and the residual
     # from 2.58 to 2.40 m, each better on 7 of 9 runs (BENCHMARKS.md). N(0, 1.5 m) was worse

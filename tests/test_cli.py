@@ -243,11 +243,11 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert cfg.train == dataclasses.replace(demo.DEMO_RECIPE, epochs=3, weight_decay=0.0,
                                             seed=21)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
-    result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--augment-copies", "3",
+    result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--augment-copies", "1",
                                      "--dropout", "0.1"])
     assert result.exit_code == 0, result.output
     assert seen[-1] == dataclasses.replace(
-        demo.DemoConfig(), augment=dataclasses.replace(demo.DEMO_AUGMENT, copies=3),
+        demo.DemoConfig(), augment=dataclasses.replace(demo.DEMO_AUGMENT, copies=1),
         train=dataclasses.replace(demo.DEMO_RECIPE, dropout=0.1))
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert cfg.train_steps == 0  # --epochs replaces the step budget
@@ -263,6 +263,7 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert f"the demo's {grid.voxel_size:g};" in help_text
     assert f"the demo's {grid.azimuth_bins};" in help_text
     assert f"the demo's {demo.DEMO_AUGMENT.xy_sigma_m:g};" in help_text
+    assert f"the demo's {demo.DEMO_AUGMENT.copies})." in help_text
     assert f"the demo's {demo.DEMO_GROUND_CLEARANCE:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.weight_decay:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.seed})." in help_text

@@ -83,10 +83,11 @@ def test_the_step_budget_gives_the_same_steps_whatever_the_training_split():
     from leader.demo import DemoConfig, _train_config, demo_epochs
 
     # nclt-tiny worlds 0-4 (146, 150, 146, 144, 148 training frames) and oxford-tiny (74), each
-    # with one moved copy per frame, batch 4: 73, 75, 73, 72, 74 and 37 batches an epoch.
+    # with three moved copies per frame, batch 4: 146, 150, 146, 144, 148 and 74 batches an
+    # epoch, 4,040 steps.
     cfg = DemoConfig()
     epochs = [_train_config(cfg, n).epochs for n in (146, 150, 146, 144, 148, 74)]
-    assert epochs == [55, 54, 55, 56, 55, 109]
+    assert epochs == [28, 27, 28, 28, 27, 55]
     assert demo_epochs(1, 4, 10) == 10 and demo_epochs(10_000, 4, 10) == 1  # at least one
     explicit = replace(cfg, train=replace(cfg.train, epochs=3), train_steps=0)
     assert _train_config(explicit, 146).epochs == 3
