@@ -397,6 +397,9 @@ def demo(
         help="Dropout between the two convolutions of every encoder residual block, in "
              "training only (default: the demo's 0).", min=0.0, max=0.99,
         show_default=False)] = None,
+    loss: Annotated[Loss, typer.Option(
+        help="Training loss. `mean` trains no reliability, so its model is evaluated on "
+             "every point, not the reliable half.")] = Loss.trr,
     time_budget: Annotated[float | None, typer.Option(
         help="Wall-clock budget of the whole demo, s: training ends early when the rest "
              "would not fit (default: 900; 0: none).", min=0.0, show_default=False)] = None,
@@ -426,7 +429,8 @@ def demo(
                                 seed=base.train.seed if train_seed is None else train_seed,
                                 weight_decay=base.train.weight_decay if weight_decay is None
                                 else weight_decay,
-                                dropout=base.train.dropout if dropout is None else dropout),
+                                dropout=base.train.dropout if dropout is None else dropout,
+                                loss=loss.value),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
                   augment=augment,

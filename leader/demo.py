@@ -21,6 +21,7 @@ from leader.data.augment import AugmentConfig
 from leader.data.specs import DatasetSpec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
+from leader.loss import get_loss
 from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig, TrainResult
 from leader.train.budget import TimeBudget
@@ -187,18 +188,21 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     result, train_cfg = train_demo_model(cfg, spec, root, out / "train", preprocess,
                                          budget=budget, progress=progress)
     t2 = time.perf_counter()
-    normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval",
-                                 EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes),
+    # a loss that trains no reliability hands the solver every point (Table 3, method 4)
+    select_ratio = get_loss(cfg.train.loss).test_select_ratio
+    evaluation = EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes,
+                            select_ratio=select_ratio)
+    normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval", evaluation,
                                  progress)
     turned = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval_random_yaw",
-                                 EvalConfig(every=cfg.every_test, yaw="random",
-                                            phase_passes=cfg.phase_passes), progress)
+                                 replace(evaluation, yaw="random"), progress)
     t3 = time.perf_counter()
     frame = split_frames(spec, root, "test")[0]
     scan = spec.read_scan(frame.path)
     xyzi = np.column_stack([scan.points, scan.intensity]).astype(np.float64)
     reloc = Relocalizer.from_checkpoint(
-        result.checkpoint, inference=InferenceConfig(phase_passes=cfg.phase_passes))
+        result.checkpoint, inference=InferenceConfig(phase_passes=cfg.phase_passes,
+                                                     select_ratio=select_ratio))
     angles_deg = yaw_angles_deg(preprocess)
     yaw_rows = yaw_study(reloc, xyzi, angles_deg, frame.pose_44)
     summary = {
@@ -284,6 +288,13 @@ def acceptance(s: dict) -> list[Check]:
     ]
 
 
+def _solver_points(s: dict) -> str:
+    """What the solver got: the reliable half, or every point for a loss without reliability."""
+    if get_loss(s["config"]["train"]["loss"]).trains_reliability:
+        return "the selected (reliable) half"
+    return "every point (the loss trains no reliability)"
+
+
 def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
     secs = s["seconds"]
     lines = [
@@ -291,13 +302,14 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         f"Synthetic dataset `{s['config']['dataset_preset']}` (seed {s['config']['seed']}): "
         + ", ".join(f"{k}: {v} frames" for k, v in s["sequences"].items()) + ".",
         f"Training: {_steps_text(s['train'])} of the `{s['config']['train']['preset']}` "
-        f"network, loss {s['train']['first_loss']:.2f} -> {s['train']['last_loss']:.2f}.",
+        f"network, {s['config']['train']['loss']} loss {s['train']['first_loss']:.2f} -> "
+        f"{s['train']['last_loss']:.2f}.",
         f"Time: generate {secs['generate']:.0f} s, train {secs['train']:.0f} s, evaluate "
         f"{secs['evaluate']:.0f} s.", "",
         "## Relocalization on the test runs", "",
         *_metrics_rows(normal.per_sequence | {"all": normal.overall}), "",
-        "Median scene-coordinate residual of the selected (reliable) half, median over "
-        f"frames: {normal.median_selected_residual_m:.2f} m.", "",
+        f"Median scene-coordinate residual of {_solver_points(s)}, median over frames: "
+        f"{normal.median_selected_residual_m:.2f} m.", "",
         "## The same scans, each turned by a random yaw", "",
         *_metrics_rows(turned.per_sequence | {"all": turned.overall}), "",
         "## Yaw study on one test scan", "",

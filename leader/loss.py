@@ -112,11 +112,19 @@ class LossSpec:
 
     fn: LossFn
     reliability: Callable[[torch.Tensor], torch.Tensor]
+    # False where the loss leaves the fourth output untrained: selecting by it would keep an
+    # arbitrary half, so such a model is evaluated on every point (Table 3, method 4).
+    trains_reliability: bool = True
+
+    @property
+    def test_select_ratio(self) -> float:
+        """The fraction of points a model trained with this loss hands the solver."""
+        return 0.5 if self.trains_reliability else 1.0
 
 
 LOSSES: dict[str, LossSpec] = {
     "trr": LossSpec(trr_loss, lambda u: u),
-    "mean": LossSpec(mean_euclidean_loss, lambda u: u),
+    "mean": LossSpec(mean_euclidean_loss, lambda u: u, trains_reliability=False),
     "matching": LossSpec(matching_loss, lambda u: -u),
 }
 

@@ -244,11 +244,11 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
                                             seed=21)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--augment-copies", "1",
-                                     "--dropout", "0.1"])
+                                     "--dropout", "0.1", "--loss", "mean"])
     assert result.exit_code == 0, result.output
     assert seen[-1] == dataclasses.replace(
         demo.DemoConfig(), augment=dataclasses.replace(demo.DEMO_AUGMENT, copies=1),
-        train=dataclasses.replace(demo.DEMO_RECIPE, dropout=0.1))
+        train=dataclasses.replace(demo.DEMO_RECIPE, dropout=0.1, loss="mean"))
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert cfg.train_steps == 0  # --epochs replaces the step budget
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--preset", "oxford-tiny"])

@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from leader.errors import ConfigError
 from leader.loss import (
     K_SCALE,
+    LOSSES,
     U_CLAMP,
     get_loss,
     matching_loss,
@@ -191,3 +192,17 @@ def test_mean_loss_of_single_point_and_empty_scans():
     err = torch.linalg.vector_norm(pred - gt, dim=1)
     got = mean_euclidean_loss(pred, gt, u, batch, num_scans=3)
     torch.testing.assert_close(got, torch.stack([err[:2].mean(), err.new_zeros(()), err[2]]))
+
+
+@pytest.mark.parametrize("name", sorted(LOSSES))
+def test_a_loss_trains_the_reliability_it_says_it_trains(name):
+    """The flag that sends a model to the solver with every point (`test_select_ratio` 1)
+    must match the loss: a loss trains a reliability exactly when its gradient reaches u."""
+    pred, gt, u, batch = _batch(3, [5, 7])
+    u.requires_grad_(True)
+    spec = get_loss(name)
+    pred.requires_grad_(True)  # so that every loss has a graph, whether u is in it or not
+    (grad_u,) = torch.autograd.grad(spec.fn(pred, gt, u, batch).sum(), u, allow_unused=True)
+    reaches_u = grad_u is not None and bool(grad_u.abs().max() > 0)
+    assert spec.trains_reliability == reaches_u
+    assert spec.test_select_ratio == (0.5 if reaches_u else 1.0)

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 from leader.eval.ablate.context import AblationContext, EvalRecord
 from leader.eval.ablate.tables import Table, mark, pair
+from leader.eval.ablate.variants import VARIANTS
 from leader.eval.perturb import PERTURBATIONS, yaw_perturbation
+from leader.loss import get_loss
 
 ALL_POINTS = 1.0  # select_ratio of "TRR at test off": the solver gets every point
 RELIABLE_HALF = 0.5  # eq. selection
@@ -57,9 +59,9 @@ def table3(ctx: AblationContext) -> Table:
 def s4(ctx: AblationContext) -> Table:
     t = Table("s4", "Table S4: loss functions (mean position, orientation error m, deg)",
               ["Method", "Error (m, deg)"])
-    for label, variant, ratio in (("Mean Euclidean loss", "st-mean", ALL_POINTS),
-                                  ("Matching loss", "st-matching", RELIABLE_HALF),
-                                  ("TRR loss (Ours)", "st-trr", RELIABLE_HALF)):
+    for label, variant in (("Mean Euclidean loss", "st-mean"), ("Matching loss", "st-matching"),
+                           ("TRR loss (Ours)", "st-trr")):
+        ratio = get_loss(VARIANTS[variant].loss).test_select_ratio
         r = ctx.evaluate(variant, "none", ratio)
         t.add([label, _cell(r)], _values(r, variant=variant, select_ratio=ratio))
     t.notes = ["The mean Euclidean loss trains no reliability, so its solver gets every point "
