@@ -92,7 +92,8 @@ class DemoConfig:
     # two), three copies against one over training seeds 20-22 on worlds 0-2 lowered the
     # selected-half residual, the mean error and the spread over seeds (BENCHMARKS.md, "Three
     # copies"); on the earlier, shorter recipe (15 epochs) three had cost more passes over each
-    # recorded scan than they bought. Worlds 3, 4 and oxford-tiny were measured with one.
+    # recorded scan than they bought. On worlds 3, 4 and oxford-tiny, not used to choose them,
+    # three copies lowered the median, the mean and the residual too (BENCHMARKS.md).
     # The copies move N(0, 1 m) horizontally, not AugmentConfig's 0.5 m: the test drives pass
     # 0.5-2.5 m beside the training drives and the relocalized poses lean towards the training
     # scans. Over nine

@@ -6,7 +6,7 @@ import copy
 
 import pytest
 
-from leader.demo import acceptance, demo_figures
+from leader.demo import _solver_points, acceptance, demo_figures
 
 
 def _summary() -> dict:
@@ -118,3 +118,9 @@ def test_the_report_lists_figures_not_the_datasets_png_scans(tmp_path):
         (tmp_path / name).write_bytes(b"")
     listed = [p.relative_to(tmp_path).as_posix() for p in demo_figures(tmp_path)]
     assert listed == sorted(n for n in names if "velodyne_left" not in n)
+
+
+@pytest.mark.parametrize("loss, points", [("trr", "reliable"), ("matching", "reliable"),
+                                          ("mean", "every point")])
+def test_the_report_names_the_points_the_solver_got(loss, points):
+    assert points in _solver_points({"config": {"train": {"loss": loss}}})
