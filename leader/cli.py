@@ -400,6 +400,10 @@ def demo(
     loss: Annotated[Loss, typer.Option(
         help="Training loss. `mean` trains no reliability, so its model is evaluated on "
              "every point, not the reliable half.")] = Loss.trr,
+    select_ratio: Annotated[float | None, typer.Option(
+        help="Fraction of the most reliable points the solver gets; 1.0 turns TRR at test "
+             "off (default: the paper's 0.5, every point for --loss mean).",
+        callback=lambda v: v if v is None else _fraction(v), show_default=False)] = None,
     time_budget: Annotated[float | None, typer.Option(
         help="Wall-clock budget of the whole demo, s: training ends early when the rest "
              "would not fit (default: 900; 0: none).", min=0.0, show_default=False)] = None,
@@ -433,7 +437,7 @@ def demo(
                                 loss=loss.value),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
-                  augment=augment,
+                  augment=augment, select_ratio=select_ratio,
                   ground_clearance=None if keep_ground else (
                       base.ground_clearance if ground_clearance is None else ground_clearance),
                   time_budget_s=base.time_budget_s if time_budget is None else time_budget)

@@ -93,7 +93,10 @@ class DemoConfig:
     # selected-half residual, the mean error and the spread over seeds (BENCHMARKS.md, "Three
     # copies"); on the earlier, shorter recipe (15 epochs) three had cost more passes over each
     # recorded scan than they bought. On worlds 3, 4 and oxford-tiny, not used to choose them,
-    # three copies lowered the median, the mean and the residual too (BENCHMARKS.md).
+    # three copies lowered the median, the mean and the residual too (BENCHMARKS.md). Six
+    # (16 epochs over seven views) were inside the seed spread on worlds 0-2 (average median
+    # over four paired runs 0.442 against 0.466 m, residual 1.31 against 1.36 m; world 2
+    # worse) and took 80-110 s longer, 914 s on world 1: the demo keeps three.
     # The copies move N(0, 1 m) horizontally, not AugmentConfig's 0.5 m: the test drives pass
     # 0.5-2.5 m beside the training drives and the relocalized poses lean towards the training
     # scans. Over nine
@@ -121,6 +124,11 @@ class DemoConfig:
     # pooled (InferenceConfig.phase_passes): measured on seed 0, K = 4 cuts the median error
     # from 1.21 m to 0.93 m for 3x the inference time (BENCHMARKS.md).
     phase_passes: int = 4
+    # Fraction of the most reliable points the solver gets (eq. selection); None: the loss's
+    # own (the paper's half, or every point for a loss that trains no reliability). At 1.0 the
+    # TRR-trained demo models had a 1-10 % lower mean error for a 2-6x longer solve
+    # (BENCHMARKS.md, "TRR at test, off against on"); the demo keeps the paper's half.
+    select_ratio: float | None = None
     # Wall-clock budget of the whole demo, s (0: none). Training ends early, its cosine with
     # it, when the rest would not fit (leader.train.budget): by the budget less a margin, and
     # less the evaluations' time, counted in training steps of the measured speed. On the
@@ -133,6 +141,14 @@ class DemoConfig:
     # study, at 4 phase passes (scaled by phase_passes / 4): they took the time of 3.0-6.2
     # steps per frame on the two machine kinds (BENCHMARKS.md).
     eval_steps_per_frame: float = 6.5
+
+
+def demo_select_ratio(cfg: DemoConfig) -> float:
+    """The solver's fraction of points: cfg's, else the loss's (every point for a loss that
+    trains no reliability, Table 3's method 4)."""
+    if cfg.select_ratio is not None:
+        return cfg.select_ratio
+    return get_loss(cfg.train.loss).test_select_ratio
 
 
 def demo_preprocess(cfg: DemoConfig, spec: DatasetSpec) -> PreprocessConfig:
@@ -189,8 +205,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     result, train_cfg = train_demo_model(cfg, spec, root, out / "train", preprocess,
                                          budget=budget, progress=progress)
     t2 = time.perf_counter()
-    # a loss that trains no reliability hands the solver every point (Table 3, method 4)
-    select_ratio = get_loss(cfg.train.loss).test_select_ratio
+    select_ratio = demo_select_ratio(cfg)
     evaluation = EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes,
                             select_ratio=select_ratio)
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval", evaluation,
@@ -212,7 +227,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
                   "epochs": train_cfg.epochs,
                   "first_loss": result.losses[0],
                   "last_loss": result.losses[-1]},
-        "eval": normal.as_dict(), "eval_random_yaw": turned.as_dict(),
+        "select_ratio": select_ratio, "eval": normal.as_dict(), "eval_random_yaw": turned.as_dict(),
         "yaw_study": [r.as_dict() for r in yaw_rows], "yaw_grid_deg": angles_deg[0],
         "seconds": {"generate": t1 - t0, "train": t2 - t1, "evaluate": t3 - t2,
                     "total": time.perf_counter() - t0},
@@ -284,16 +299,22 @@ def acceptance(s: dict) -> list[Check]:
               f"{100 * dm:.1f} % / {100 * dr:.1f} %", max(dm, dr) <= 0.1),
         Check("yaw study: largest pose change", "<= 0.25 m / 0.5 deg",
               f"{yaw_m:.2e} m / {yaw_deg:.2e} deg", yaw_m <= 0.25 and yaw_deg <= 0.5),
-        Check("median residual of the selected half", "<= 1 m", f"{residual:.2f} m",
+        Check(f"median residual of {_solver_points(s)}", "<= 1 m", f"{residual:.2f} m",
               bool(residual <= 1.0)),
     ]
 
 
 def _solver_points(s: dict) -> str:
-    """What the solver got: the reliable half, or every point for a loss without reliability."""
-    if get_loss(s["config"]["train"]["loss"]).trains_reliability:
+    """What the solver got: the reliable half, another fraction, or every point."""
+    trained = get_loss(s["config"]["train"]["loss"]).trains_reliability
+    ratio = s.get("select_ratio", 0.5 if trained else 1.0)  # reports before the option
+    if ratio >= 1.0:
+        return "every point" + ("" if trained else " (the loss trains no reliability)")
+    if not trained:
+        return f"{100 * ratio:g} % of the points (the loss trains no reliability to rank them)"
+    if ratio == 0.5:
         return "the selected (reliable) half"
-    return "every point (the loss trains no reliability)"
+    return f"the most reliable {100 * ratio:g} % of the points"
 
 
 def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:

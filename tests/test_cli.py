@@ -244,10 +244,12 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
                                             seed=21)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--augment-copies", "1",
-                                     "--dropout", "0.1", "--loss", "mean"])
+                                     "--dropout", "0.1", "--loss", "mean",
+                                     "--select-ratio", "0.75"])
     assert result.exit_code == 0, result.output
     assert seen[-1] == dataclasses.replace(
         demo.DemoConfig(), augment=dataclasses.replace(demo.DEMO_AUGMENT, copies=1),
+        select_ratio=0.75,
         train=dataclasses.replace(demo.DEMO_RECIPE, dropout=0.1, loss="mean"))
     assert cfg.projection.max_range == demo.DemoConfig().projection.max_range
     assert cfg.train_steps == 0  # --epochs replaces the step budget
@@ -256,6 +258,8 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert seen[-1] == dataclasses.replace(demo.DemoConfig(), dataset_preset="oxford-tiny")
     assert_refused(runner.invoke(cli.app, ["demo", "--azimuth-bins", "100"]),
                    "expected a multiple of phase_bins=16, got 100")
+    assert_refused(runner.invoke(cli.app, ["demo", "--select-ratio", "1.5"]),
+                   "expected a number in (0, 1], got 1.5")
     # The help states the demo's grid, so it must follow DEMO_PROJECTION.
     output = runner.invoke(cli.app, ["demo", "--help"]).output
     help_text = " ".join(output.replace("│", " ").split())

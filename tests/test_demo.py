@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import pytest
 
-from leader.demo import _solver_points, acceptance, demo_figures
+from leader.demo import DemoConfig, _solver_points, acceptance, demo_figures, demo_select_ratio
 
 
 def _summary() -> dict:
@@ -15,7 +16,7 @@ def _summary() -> dict:
     return {"eval": {"overall": overall, "median_selected_residual_m": 0.8},
             "eval_random_yaw": {"overall": dict(overall, mean_translation_m=0.42)},
             "yaw_study": [{"pose_translation_change_m": 1e-13, "pose_rotation_change_deg": 0.1}],
-            "seconds": {"total": 800.0}}
+            "seconds": {"total": 800.0}, "config": {"train": {"loss": "trr"}}}
 
 
 def test_a_run_that_meets_every_target_passes():
@@ -120,7 +121,22 @@ def test_the_report_lists_figures_not_the_datasets_png_scans(tmp_path):
     assert listed == sorted(n for n in names if "velodyne_left" not in n)
 
 
-@pytest.mark.parametrize("loss, points", [("trr", "reliable"), ("matching", "reliable"),
-                                          ("mean", "every point")])
-def test_the_report_names_the_points_the_solver_got(loss, points):
-    assert points in _solver_points({"config": {"train": {"loss": loss}}})
+@pytest.mark.parametrize("loss, ratio, points", [
+    ("trr", None, "the selected (reliable) half"), ("matching", None, "reliable) half"),
+    ("mean", None, "every point (the loss trains no reliability)"), ("trr", 1.0, "every point"),
+    ("trr", 0.75, "the most reliable 75 % of the points"), ("mean", 0.5, "50 % of the points"),
+    ("trr", 0.5, "the selected (reliable) half")])
+def test_the_report_names_the_points_the_solver_got(loss, ratio, points):
+    s = {"config": {"train": {"loss": loss}}}
+    if ratio is not None:
+        s["select_ratio"] = ratio
+    assert points in _solver_points(s)
+    assert _solver_points(s) in acceptance(dict(_summary(), **s))[-1].name
+
+
+@pytest.mark.parametrize("loss, ratio, expected", [("trr", None, 0.5), ("mean", None, 1.0),
+                                                   ("trr", 1.0, 1.0), ("mean", 0.25, 0.25)])
+def test_the_demo_hands_the_solver_its_own_ratio_else_the_losss(loss, ratio, expected):
+    cfg = DemoConfig(select_ratio=ratio)
+    cfg = replace(cfg, train=replace(cfg.train, loss=loss))
+    assert demo_select_ratio(cfg) == expected
