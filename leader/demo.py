@@ -285,7 +285,7 @@ def acceptance(s: dict) -> list[Check]:
     dr = abs(turned["mean_rotation_deg"] / ev["mean_rotation_deg"] - 1)
     yaw_m = max(r["pose_translation_change_m"] for r in s["yaw_study"])
     yaw_deg = max(r["pose_rotation_change_deg"] for r in s["yaw_study"])
-    residual = s["eval"]["median_selected_residual_m"]
+    residual_of, residual = acceptance_residual(s)
     total = s["seconds"]["total"]
     return [
         Check("wall time, all steps", "<= 900 s", f"{total:.0f} s", total <= 900),
@@ -299,9 +299,20 @@ def acceptance(s: dict) -> list[Check]:
               f"{100 * dm:.1f} % / {100 * dr:.1f} %", max(dm, dr) <= 0.1),
         Check("yaw study: largest pose change", "<= 0.25 m / 0.5 deg",
               f"{yaw_m:.2e} m / {yaw_deg:.2e} deg", yaw_m <= 0.25 and yaw_deg <= 0.5),
-        Check(f"median residual of {_solver_points(s)}", "<= 1 m", f"{residual:.2f} m",
+        Check(f"median residual of {residual_of}", "<= 1 m", f"{residual:.2f} m",
               bool(residual <= 1.0)),
     ]
+
+
+def acceptance_residual(s: dict) -> tuple[str, float]:
+    """(whose, m): the residual the acceptance reads. Issue 7 asks it of the reliable half,
+    whichever share the solver got; a loss that trains no reliability has no reliable half, so
+    it is that of the solver's points (reports before the reliable-half field: the same)."""
+    ev = s["eval"]
+    if (get_loss(s["config"]["train"]["loss"]).trains_reliability
+            and "median_reliable_half_residual_m" in ev):
+        return "the selected (reliable) half", ev["median_reliable_half_residual_m"]
+    return _solver_points(s), ev["median_selected_residual_m"]
 
 
 def _solver_points(s: dict) -> str:
@@ -315,6 +326,14 @@ def _solver_points(s: dict) -> str:
     if ratio == 0.5:
         return "the selected (reliable) half"
     return f"the most reliable {100 * ratio:g} % of the points"
+
+
+def _reliable_half_text(s: dict) -> str:
+    """The reliable half's residual too, where the solver got another share of the points."""
+    whose, residual = acceptance_residual(s)
+    if whose == _solver_points(s):
+        return ""
+    return f"; of {whose}: {residual:.2f} m"
 
 
 def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
@@ -331,7 +350,7 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         "## Relocalization on the test runs", "",
         *_metrics_rows(normal.per_sequence | {"all": normal.overall}), "",
         f"Median scene-coordinate residual of {_solver_points(s)}, median over frames: "
-        f"{normal.median_selected_residual_m:.2f} m.", "",
+        f"{normal.median_selected_residual_m:.2f} m" + _reliable_half_text(s) + ".", "",
         "## The same scans, each turned by a random yaw", "",
         *_metrics_rows(turned.per_sequence | {"all": turned.overall}), "",
         "## Yaw study on one test scan", "",
@@ -340,7 +359,7 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         "encoder grid), so every turn, on or off the grid, should be an exact "
         "symmetry of the pose; measured here against the exactly rotated pose.", "",
         "| yaw deg | pose change m | pose change deg | residual median m | p90 m | "
-        "un-turned median m | selected half median m |",
+        "un-turned median m | solver's points median m |",
         "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
         *[f"| {r.angle_deg:g} | {r.pose_translation_change_m:.2e} | "
           f"{r.pose_rotation_change_deg:.2e} | {r.residual_median_m:.3f} | "

@@ -7,7 +7,14 @@ from dataclasses import replace
 
 import pytest
 
-from leader.demo import DemoConfig, _solver_points, acceptance, demo_figures, demo_select_ratio
+from leader.demo import (
+    DemoConfig,
+    _reliable_half_text,
+    _solver_points,
+    acceptance,
+    demo_figures,
+    demo_select_ratio,
+)
 
 
 def _summary() -> dict:
@@ -132,6 +139,22 @@ def test_the_report_names_the_points_the_solver_got(loss, ratio, points):
         s["select_ratio"] = ratio
     assert points in _solver_points(s)
     assert _solver_points(s) in acceptance(dict(_summary(), **s))[-1].name
+
+
+def test_the_residual_check_reads_the_reliable_half_whatever_share_the_solver_got():
+    s = dict(_summary(), select_ratio=1.0)
+    s["eval"] = dict(s["eval"], median_selected_residual_m=1.6,
+                     median_reliable_half_residual_m=0.9)
+    check = acceptance(s)[-1]
+    assert check.met and check.measured == "0.90 m" and "reliable) half" in check.name
+    assert _reliable_half_text(s) == "; of the selected (reliable) half: 0.90 m"
+    s["eval"]["median_reliable_half_residual_m"] = 1.1
+    assert not acceptance(s)[-1].met
+    # a loss without reliability has no reliable half: the solver's points are read
+    s["config"] = {"train": {"loss": "mean"}}
+    check = acceptance(s)[-1]
+    assert check.measured == "1.60 m" and "every point" in check.name
+    assert _reliable_half_text(s) == ""
 
 
 @pytest.mark.parametrize("loss, ratio, expected", [("trr", None, 0.5), ("mean", None, 1.0),

@@ -122,6 +122,8 @@ def test_evaluate_writes_errors_summary_and_plots(dataset, tmp_path):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["overall"]["mean_translation_m"] == pytest.approx(0.1)
     assert summary["median_selected_residual_m"] == pytest.approx(0.3)
+    # 4 points are fewer than eq. selection's 50-point floor: the "half" keeps all four
+    assert summary["median_reliable_half_residual_m"] == pytest.approx((0.3 + 5.0) / 2)
     assert np.isnan(report.frames[2].selected_residual_m)
     assert (tmp_path / "out" / f"trajectory_{seq}.png").stat().st_size > 1000
     rows = list(csv.DictReader((tmp_path / "out" / "errors.csv").open()))
@@ -178,3 +180,18 @@ def test_cli_eval_on_cpu_writes_the_timing_split(dataset, tmp_path):
         assert sum(stages) == pytest.approx(float(r["time_ms"]), abs=5 * 0.005 + 1e-9)
         q = np.array([float(r[k]) for k in ("qw", "qx", "qy", "qz")])
         assert np.linalg.norm(q) == pytest.approx(1.0) and q[0] >= 0
+
+
+def test_the_reliable_half_residual_ignores_the_solvers_share():
+    from leader.eval.evaluate import EvalReport, FrameResult
+
+    def frame(errors):
+        return FrameResult("s", 0, 0.1, 0.1, np.eye(4), 1.0, selected_residual_m=7.0,
+                           scene_errors_m=None if errors is None else np.float32(errors))
+
+    # errors by descending reliability: the half is the first 100 of 200, the first 60 of 120
+    frames = [frame(np.arange(200)), frame(np.r_[np.zeros(60), np.full(60, 9.0)]), frame(None)]
+    report = EvalReport(frames, compute_metrics([0.1] * 3, [0.1] * 3), {})
+    assert report.median_reliable_half_residual_m == pytest.approx((49.5 + 0.0) / 2)
+    assert report.median_selected_residual_m == 7.0
+    assert np.isnan(EvalReport([frame(None)], report.overall, {}).median_reliable_half_residual_m)

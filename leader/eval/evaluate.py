@@ -27,7 +27,7 @@ from leader.eval.plots import (
 from leader.eval.yaw import scene_residuals
 from leader.geometry.se3 import matrix_to_quaternion, pose_error
 from leader.io import atomic_write_text
-from leader.pose import top_k_by_reliability
+from leader.pose import selection_size, top_k_by_reliability
 from leader.relocalizer import Relocalizer
 
 ScanTransform = Callable[[NDArray[np.float64], Frame], NDArray[np.float64]]
@@ -74,6 +74,14 @@ class EvalReport:
         return float(np.median(vals)) if vals else float("nan")
 
     @property
+    def median_reliable_half_residual_m(self) -> float:
+        """Median over frames of the median residual of each frame's most reliable half (eq.
+        selection at the paper's ratio), whichever share the solver got (NaN: none solved)."""
+        vals = [float(np.median(e[:selection_size(len(e))])) for r in self.frames
+                if (e := r.scene_errors_m) is not None and len(e)]
+        return float(np.median(vals)) if vals else float("nan")
+
+    @property
     def median_timings_ms(self) -> dict[str, float]:
         """Median time of each stage over the solved frames (NaN: none)."""
         return {k: float(np.median(v)) if (v := [r.timings_ms[k] for r in self.frames
@@ -84,6 +92,7 @@ class EvalReport:
         return {"overall": self.overall.as_dict(),
                 "per_sequence": {k: v.as_dict() for k, v in self.per_sequence.items()},
                 "median_selected_residual_m": self.median_selected_residual_m,
+                "median_reliable_half_residual_m": self.median_reliable_half_residual_m,
                 "median_timings_ms": self.median_timings_ms}
 
 

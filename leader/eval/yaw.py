@@ -26,7 +26,7 @@ class YawRow:
     residual_median_m: float  # |scene coordinate - T_ref local point|, turned scan
     residual_p90_m: float
     base_residual_median_m: float  # the same for the un-turned scan
-    selected_residual_median_m: float  # over the voxels the solver used (reliable half)
+    selected_residual_median_m: float  # over the voxels the solver used (select_ratio)
 
     def as_dict(self) -> dict:
         return asdict(self)
