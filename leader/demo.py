@@ -22,6 +22,7 @@ from leader.data.specs import DatasetSpec
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.loss import get_loss
+from leader.pose import RELIABLE_RATIO
 from leader.preprocess import PreprocessConfig
 from leader.train import CPU_RECIPE, TrainConfig, TrainResult
 from leader.train.budget import TimeBudget
@@ -126,8 +127,9 @@ class DemoConfig:
     phase_passes: int = 4
     # Fraction of the most reliable points the solver gets (eq. selection); None: the loss's
     # own (the paper's half, or every point for a loss that trains no reliability). At 1.0 the
-    # TRR-trained demo models had a 1-10 % lower mean error for a 2-6x longer solve
-    # (BENCHMARKS.md, "TRR at test, off against on"); the demo keeps the paper's half.
+    # demo's models on worlds 0 / 1 / 2 had 0.374 / 0.571 / 0.194 m median error against
+    # 0.514 / 0.648 / 0.197 m, but the solve took 5.5x as long and world 1's demo 938 s
+    # (BENCHMARKS.md, "every point to the solver"): the demo keeps the paper's half.
     select_ratio: float | None = None
     # Wall-clock budget of the whole demo, s (0: none). Training ends early, its cosine with
     # it, when the rest would not fit (leader.train.budget): by the budget less a margin, and
@@ -307,10 +309,9 @@ def acceptance(s: dict) -> list[Check]:
 def acceptance_residual(s: dict) -> tuple[str, float]:
     """(whose, m): the residual the acceptance reads. Issue 7 asks it of the reliable half,
     whichever share the solver got; a loss that trains no reliability has no reliable half, so
-    it is that of the solver's points (reports before the reliable-half field: the same)."""
+    it is that of the solver's points."""
     ev = s["eval"]
-    if (get_loss(s["config"]["train"]["loss"]).trains_reliability
-            and "median_reliable_half_residual_m" in ev):
+    if get_loss(s["config"]["train"]["loss"]).trains_reliability:
         return "the selected (reliable) half", ev["median_reliable_half_residual_m"]
     return _solver_points(s), ev["median_selected_residual_m"]
 
@@ -318,12 +319,12 @@ def acceptance_residual(s: dict) -> tuple[str, float]:
 def _solver_points(s: dict) -> str:
     """What the solver got: the reliable half, another fraction, or every point."""
     trained = get_loss(s["config"]["train"]["loss"]).trains_reliability
-    ratio = s.get("select_ratio", 0.5 if trained else 1.0)  # reports before the option
+    ratio = s["select_ratio"]
     if ratio >= 1.0:
         return "every point" + ("" if trained else " (the loss trains no reliability)")
     if not trained:
         return f"{100 * ratio:g} % of the points (the loss trains no reliability to rank them)"
-    if ratio == 0.5:
+    if ratio == RELIABLE_RATIO:
         return "the selected (reliable) half"
     return f"the most reliable {100 * ratio:g} % of the points"
 

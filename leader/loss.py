@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from leader.errors import ConfigError
+from leader.pose.select import RELIABLE_RATIO
 
 K_SCALE = math.log(10.0) / math.pi  # K_s: bounds the max/min weight ratio at 10
 U_CLAMP = 10.0 * math.pi  # truncation range of eq. trunc
@@ -119,7 +120,7 @@ class LossSpec:
     @property
     def test_select_ratio(self) -> float:
         """The fraction of points a model trained with this loss hands the solver."""
-        return 0.5 if self.trains_reliability else 1.0
+        return RELIABLE_RATIO if self.trains_reliability else 1.0
 
 
 LOSSES: dict[str, LossSpec] = {

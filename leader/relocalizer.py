@@ -26,7 +26,14 @@ from leader.geometry.grids import voxel_points
 from leader.geometry.se3 import rot_z
 from leader.loss import get_loss
 from leader.model.network import LeaderNet, NetworkOutput
-from leader.pose import RansacParams, SC2PCRParams, compensate_pose, select_reliable, solve_pose
+from leader.pose import (
+    RELIABLE_RATIO,
+    RansacParams,
+    SC2PCRParams,
+    compensate_pose,
+    select_reliable,
+    solve_pose,
+)
 from leader.preprocess import PreprocessConfig, PreprocessedScan, preprocess_turns
 from leader.runtime import tune_cpu_allocator
 
@@ -39,7 +46,7 @@ class InferenceConfig:
 
     solver: str = "sc2pcr"
     solver_params: SC2PCRParams | RansacParams | None = None
-    select_ratio: float = 0.5
+    select_ratio: float = RELIABLE_RATIO
     min_points: int = 50
     # Test-time phase passes: encode the scan turned by j / K of the alignment grid step
     # (j = 0..K-1) and solve once on the pooled correspondences (K times the network cost).

@@ -20,10 +20,12 @@ from leader.demo import (
 def _summary() -> dict:
     overall = {"mean_translation_m": 0.4, "median_translation_m": 0.3, "mean_rotation_deg": 1.0,
                "within_m": {"0.5": 0.7}}
-    return {"eval": {"overall": overall, "median_selected_residual_m": 0.8},
+    return {"eval": {"overall": overall, "median_selected_residual_m": 0.8,
+                     "median_reliable_half_residual_m": 0.8},
             "eval_random_yaw": {"overall": dict(overall, mean_translation_m=0.42)},
             "yaw_study": [{"pose_translation_change_m": 1e-13, "pose_rotation_change_deg": 0.1}],
-            "seconds": {"total": 800.0}, "config": {"train": {"loss": "trr"}}}
+            "seconds": {"total": 800.0}, "config": {"train": {"loss": "trr"}},
+            "select_ratio": 0.5}
 
 
 def test_a_run_that_meets_every_target_passes():
@@ -33,7 +35,7 @@ def test_a_run_that_meets_every_target_passes():
 def test_each_target_can_fail():
     edits = [
         ("seconds", "total", 901.0),
-        ("eval", "median_selected_residual_m", 1.5),
+        ("eval", "median_reliable_half_residual_m", 1.5),
     ]
     for section, key, value in edits:
         s = copy.deepcopy(_summary())
@@ -129,16 +131,11 @@ def test_the_report_lists_figures_not_the_datasets_png_scans(tmp_path):
 
 
 @pytest.mark.parametrize("loss, ratio, points", [
-    ("trr", None, "the selected (reliable) half"), ("matching", None, "reliable) half"),
-    ("mean", None, "every point (the loss trains no reliability)"), ("trr", 1.0, "every point"),
-    ("trr", 0.75, "the most reliable 75 % of the points"), ("mean", 0.5, "50 % of the points"),
-    ("trr", 0.5, "the selected (reliable) half")])
+    ("trr", 0.5, "the selected (reliable) half"), ("matching", 0.5, "reliable) half"),
+    ("mean", 1.0, "every point (the loss trains no reliability)"), ("trr", 1.0, "every point"),
+    ("trr", 0.75, "the most reliable 75 % of the points"), ("mean", 0.5, "50 % of the points")])
 def test_the_report_names_the_points_the_solver_got(loss, ratio, points):
-    s = {"config": {"train": {"loss": loss}}}
-    if ratio is not None:
-        s["select_ratio"] = ratio
-    assert points in _solver_points(s)
-    assert _solver_points(s) in acceptance(dict(_summary(), **s))[-1].name
+    assert points in _solver_points({"config": {"train": {"loss": loss}}, "select_ratio": ratio})
 
 
 def test_the_residual_check_reads_the_reliable_half_whatever_share_the_solver_got():

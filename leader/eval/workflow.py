@@ -13,7 +13,7 @@ from leader.device import resolve_device
 from leader.errors import ConfigError
 from leader.eval.evaluate import EvalReport, evaluate
 from leader.geometry.se3 import make_pose, rot_z
-from leader.pose import SOLVERS
+from leader.pose import RELIABLE_RATIO, SOLVERS
 from leader.relocalizer import InferenceConfig, Relocalizer
 
 SPLITS = ("train", "test")
@@ -42,7 +42,7 @@ class EvalConfig:
     seed: int = 0
     phase_passes: int = 1  # InferenceConfig.phase_passes
     device: str = "cpu"  # checked by leader.device.resolve_device when evaluating
-    select_ratio: float = 0.5  # InferenceConfig.select_ratio (1.0: TRR at test off)
+    select_ratio: float = RELIABLE_RATIO  # InferenceConfig.select_ratio (1.0: TRR at test off)
 
     def __post_init__(self) -> None:
         """Reject what would otherwise fail every frame or evaluate another split silently."""

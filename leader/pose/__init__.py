@@ -21,6 +21,7 @@ from leader.pose.ransac import RansacParams, solve_ransac
 from leader.pose.refine import RefineParams, refine_pose
 from leader.pose.sc2pcr import SC2PCRParams, solve_sc2pcr
 from leader.pose.select import (
+    RELIABLE_RATIO,
     reliability_groups,
     select_reliable,
     selection_size,
@@ -63,6 +64,7 @@ def solve_pose(
 
 
 __all__ = [
+    "RELIABLE_RATIO",
     "SOLVERS",
     "RansacParams",
     "RefineParams",

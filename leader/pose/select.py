@@ -12,6 +12,9 @@ from leader.pose._arrays import to_numpy
 
 I64 = NDArray[np.int64]
 
+# Eq. selection's share of the correspondences the solver keeps: the most reliable half.
+RELIABLE_RATIO = 0.5
+
 
 def _as_scores(u: Any) -> NDArray[np.float64]:
     u_n = to_numpy(u, "u_n").astype(np.float64, copy=False)
@@ -34,12 +37,12 @@ def top_k_by_reliability(u_n: Any, k: int) -> I64:
     return order[: min(k, len(u))].astype(np.int64)
 
 
-def selection_size(n: int, ratio: float = 0.5, min_points: int = 50) -> int:
+def selection_size(n: int, ratio: float = RELIABLE_RATIO, min_points: int = 50) -> int:
     """k = max(min(min_points, N), int(ratio * N)), the public code's reading of eq. selection."""
     return max(min(min_points, n), int(ratio * n))
 
 
-def select_reliable(u_n: Any, ratio: float = 0.5, min_points: int = 50) -> I64:
+def select_reliable(u_n: Any, ratio: float = RELIABLE_RATIO, min_points: int = 50) -> I64:
     """Indices of the most reliable correspondences, paper eq. (selection).
 
     Keeps the top ``int(ratio * N)`` points by reliability ``u``, but at least ``min_points``

@@ -16,9 +16,9 @@ from leader.eval.ablate.tables import Table, mark, pair
 from leader.eval.ablate.variants import VARIANTS
 from leader.eval.perturb import PERTURBATIONS, yaw_perturbation
 from leader.loss import get_loss
+from leader.pose import RELIABLE_RATIO
 
 ALL_POINTS = 1.0  # select_ratio of "TRR at test off": the solver gets every point
-RELIABLE_HALF = 0.5  # eq. selection
 
 
 def _cell(r: EvalRecord) -> str:
@@ -41,7 +41,7 @@ def table3(ctx: AblationContext) -> Table:
                                 "Yaw-Perturbed Point Cloud", "Inference Time (ms)",
                                 "Parameters"])
     for method, variant, trr_test in TABLE3_ROWS:
-        ratio = RELIABLE_HALF if trr_test else ALL_POINTS
+        ratio = RELIABLE_RATIO if trr_test else ALL_POINTS
         normal = ctx.evaluate(variant, "none", ratio)
         turned = ctx.evaluate(variant, "random_yaw", ratio)
         t.add([str(method), mark(variant.startswith("st")), mark(variant.endswith("trr")),
