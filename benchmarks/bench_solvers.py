@@ -79,6 +79,23 @@ def stage_breakdown(c, repeats: int) -> dict[str, float]:
     return out
 
 
+def count_product_rows(repeats: int) -> list[str]:
+    """SC2's seed-row count product as the float32 GEMM we use against torch's int8 GEMM
+    (``torch._int_mm``, our engine before 2026-12-25), side by side on the same 0/1 matrices."""
+    import torch
+
+    rng, rows = np.random.default_rng(0), []
+    for seeds, n in ((63, 420), (270, 1800), (450, 3000)):
+        hard_nn = (rng.random((n, n)) < 0.3).astype(np.int8)
+        seed_sn = np.ascontiguousarray(hard_nn[:seeds])
+        f32 = median_ms(lambda a=seed_sn, b=hard_nn: sc2.count_matmul(a, b), repeats)
+        i8 = median_ms(lambda a=seed_sn, b=hard_nn: torch._int_mm(
+            torch.from_numpy(a), torch.from_numpy(b)), repeats)
+        rows.append(f"{seeds:>4} x {n:>4} x {n:>4}  float32 {f32:8.2f} ms  int8 {i8:8.2f} ms"
+                    f"  int8 / float32 {i8 / f32:6.1f}")
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", type=int, default=5)
@@ -101,6 +118,8 @@ def main() -> None:
     for n in (420, 3000):
         stages = stage_breakdown(scan_problem(np.random.default_rng(args.seed), n), args.repeats)
         print(f"{n:>5} " + "  ".join(f"{k} {v:.2f}" for k, v in stages.items()))
+    print("\nSC2 count product (seed rows x N x N), both engines on the same matrices:")
+    print("\n".join(count_product_rows(args.repeats)))
     print("\n'x authors' = median time / the authors' SC2-PCR time (12 ms at 420, 650 ms at 3000"
           " on their 2-core CPU: another machine, indicative only).")
 

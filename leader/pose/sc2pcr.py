@@ -5,7 +5,7 @@ Written from the algorithm of the paper with the parameters of the LEADER public
    clamp(1 - d^2 / d_thre^2, 0); hard compatibility d < d_thre;
 2. seeds: leading eigenvector of the first-order matrix (power iteration) as confidence,
    non-maximum suppression within nms_radius in the local frame, the top seed_ratio * N;
-3. second order SC2 = hard * (hard @ hard) on the seed rows (exact 0/1 products in int8);
+3. second order SC2 = hard * (hard @ hard) on the seed rows (exact 0/1 counts, float32 GEMM);
 4. per seed: its k1 most SC2-compatible correspondences, the k2 best of them by the local SC2
    with the seed, weights from the leading eigenvector of their local SC2 matrix, weighted SVD;
 5. the hypothesis with the best truncated residual score on all correspondences wins;
@@ -18,7 +18,6 @@ input position, so a permutation of the correspondences gives the same pose.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -141,25 +140,12 @@ def _top_sorted(score_bn: F64, k: int) -> I64:
     return np.take_along_axis(part, np.argsort(-vals, axis=1, kind="stable"), axis=1)
 
 
-@lru_cache(maxsize=1)
-def _torch():
-    """torch when importable (for its int8 GEMM), else None; imported on first use only."""
-    try:
-        import torch
-    except ImportError:
-        return None
-    return torch
-
-
 def count_matmul(a_i8: np.ndarray, b_i8: np.ndarray) -> np.ndarray:
-    """Exact product of 0/1 int8 matrices: torch's int8 GEMM (int32 accumulation, ~3x faster
-    than float32 on CPUs with VNNI), else numpy float32 (exact below 2^24)."""
-    torch = _torch()
-    if torch is not None and hasattr(torch, "_int_mm"):
-        try:
-            return torch._int_mm(torch.from_numpy(a_i8), torch.from_numpy(b_i8)).numpy()
-        except (RuntimeError, TypeError):
-            pass
+    """Exact product of 0/1 int8 matrices as a float32 BLAS GEMM (exact below 2^24 = N).
+
+    Not torch's int8 GEMM: on CPUs without VNNI (torch 2.13, 2-core AMD EPYC) it ran 40-80x
+    slower than float32 (4.6 s against 60 ms at 450 x 3000 x 3000; BENCHMARKS.md).
+    """
     return a_i8.astype(np.float32) @ b_i8.astype(np.float32)
 
 
