@@ -401,8 +401,8 @@ def demo(
         help="Training loss. `mean` trains no reliability, so its model is evaluated on "
              "every point, not the reliable half.")] = Loss.trr,
     select_ratio: Annotated[float | None, typer.Option(
-        help="Fraction of the most reliable points the solver gets; 1.0 turns TRR at test "
-             "off (default: the paper's 0.5, every point for --loss mean).",
+        help="Fraction of the most reliable points the solver gets (default: the demo's "
+             "1.0: every point; the paper's TRR at test keeps 0.5).",
         callback=lambda v: v if v is None else _fraction(v), show_default=False)] = None,
     time_budget: Annotated[float | None, typer.Option(
         help="Wall-clock budget of the whole demo, s: training ends early when the rest "
@@ -437,7 +437,8 @@ def demo(
                                 loss=loss.value),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,
-                  augment=augment, select_ratio=select_ratio,
+                  augment=augment,
+                  select_ratio=base.select_ratio if select_ratio is None else select_ratio,
                   ground_clearance=None if keep_ground else (
                       base.ground_clearance if ground_clearance is None else ground_clearance),
                   time_budget_s=base.time_budget_s if time_budget is None else time_budget)

@@ -125,12 +125,12 @@ class DemoConfig:
     # pooled (InferenceConfig.phase_passes): measured on seed 0, K = 4 cuts the median error
     # from 1.21 m to 0.93 m for 3x the inference time (BENCHMARKS.md).
     phase_passes: int = 4
-    # Fraction of the most reliable points the solver gets (eq. selection); None: the loss's
-    # own (the paper's half, or every point for a loss that trains no reliability). At 1.0 the
-    # demo's models on worlds 0 / 1 / 2 had 0.374 / 0.571 / 0.194 m median error against
-    # 0.514 / 0.648 / 0.197 m, but the solve took 5.5x as long and world 1's demo 938 s
-    # (BENCHMARKS.md, "every point to the solver"): the demo keeps the paper's half.
-    select_ratio: float | None = None
+    # Fraction of the most reliable points the solver gets (eq. selection; the paper: half).
+    # The demo gives it every point: over eight TRR models on five worlds every point gave the
+    # lower mean error on seven (world 0: 0.514 -> 0.374 m median, 48.7 -> 57.7 % under 0.5 m;
+    # world 1: 0.648 -> 0.571 m), and since SC2-PCR's count product runs as a float32 GEMM it
+    # costs ~40 ms a frame more (BENCHMARKS.md, "Pose solvers" and "Every point to the solver").
+    select_ratio: float = 1.0
     # Wall-clock budget of the whole demo, s (0: none). Training ends early, its cosine with
     # it, when the rest would not fit (leader.train.budget): by the budget less a margin, and
     # less the evaluations' time, counted in training steps of the measured speed. On the
@@ -143,14 +143,6 @@ class DemoConfig:
     # study, at 4 phase passes (scaled by phase_passes / 4): they took the time of 3.0-6.2
     # steps per frame on the two machine kinds (BENCHMARKS.md).
     eval_steps_per_frame: float = 6.5
-
-
-def demo_select_ratio(cfg: DemoConfig) -> float:
-    """The solver's fraction of points: cfg's, else the loss's (every point for a loss that
-    trains no reliability, Table 3's method 4)."""
-    if cfg.select_ratio is not None:
-        return cfg.select_ratio
-    return get_loss(cfg.train.loss).test_select_ratio
 
 
 def demo_preprocess(cfg: DemoConfig, spec: DatasetSpec) -> PreprocessConfig:
@@ -207,7 +199,7 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     result, train_cfg = train_demo_model(cfg, spec, root, out / "train", preprocess,
                                          budget=budget, progress=progress)
     t2 = time.perf_counter()
-    select_ratio = demo_select_ratio(cfg)
+    select_ratio = cfg.select_ratio
     evaluation = EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes,
                             select_ratio=select_ratio)
     normal = evaluate_checkpoint(result.checkpoint, spec, root, out / "eval", evaluation,

@@ -271,6 +271,7 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert f"the demo's {demo.DEMO_GROUND_CLEARANCE:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.weight_decay:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.seed})." in help_text
+    assert f"the demo's {demo.DemoConfig().select_ratio:.1f}: every point;" in help_text
 
 
 def test_demo_ground_options(tmp_path, demo_configs):

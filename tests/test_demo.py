@@ -13,7 +13,6 @@ from leader.demo import (
     _solver_points,
     acceptance,
     demo_figures,
-    demo_select_ratio,
 )
 
 
@@ -154,9 +153,5 @@ def test_the_residual_check_reads_the_reliable_half_whatever_share_the_solver_go
     assert _reliable_half_text(s) == ""
 
 
-@pytest.mark.parametrize("loss, ratio, expected", [("trr", None, 0.5), ("mean", None, 1.0),
-                                                   ("trr", 1.0, 1.0), ("mean", 0.25, 0.25)])
-def test_the_demo_hands_the_solver_its_own_ratio_else_the_losss(loss, ratio, expected):
-    cfg = DemoConfig(select_ratio=ratio)
-    cfg = replace(cfg, train=replace(cfg.train, loss=loss))
-    assert demo_select_ratio(cfg) == expected
+def test_the_demo_gives_the_solver_every_point_unless_told():
+    assert DemoConfig().select_ratio == 1.0

@@ -157,6 +157,19 @@ def test_sc2pcr_stages_are_permutation_equivariant() -> None:
     np.testing.assert_array_equal(perm[seeds_p], seeds)
 
 
+def test_sc2_counts_are_exact_integers() -> None:
+    """SC2's float32 count product equals the integer product of the 0/1 matrices, counts up
+    to N included (a dense row against a dense matrix)."""
+    rng = np.random.default_rng(3)
+    hard_nn = (rng.random((700, 700)) < 0.4).astype(np.int8)
+    hard_nn[0] = 1
+    hard_nn[:, 0] = 1
+    counts = sc2pcr.count_matmul(hard_nn[:50], hard_nn)
+    exact = hard_nn[:50].astype(np.int64) @ hard_nn.astype(np.int64)
+    assert counts[0].max() == 700
+    np.testing.assert_array_equal(counts, exact)
+
+
 def test_ransac_is_deterministic_given_seed() -> None:
     c = make_correspondences(np.random.default_rng(3), 300, 0.6, noise=0.02)
     p = RansacParams(seed=5, refine=RefineParams(enabled=False))

@@ -141,10 +141,11 @@ def _top_sorted(score_bn: F64, k: int) -> I64:
 
 
 def count_matmul(a_i8: np.ndarray, b_i8: np.ndarray) -> np.ndarray:
-    """Exact product of 0/1 int8 matrices as a float32 BLAS GEMM (exact below 2^24 = N).
+    """Exact product of 0/1 int8 matrices as a float32 BLAS GEMM (counts exact for N < 2^24).
 
-    Not torch's int8 GEMM: on CPUs without VNNI (torch 2.13, 2-core AMD EPYC) it ran 40-80x
-    slower than float32 (4.6 s against 60 ms at 450 x 3000 x 3000; BENCHMARKS.md).
+    Not torch's int8 GEMM (``torch._int_mm``): on a CPU without VNNI (torch 2.13, 2-core AMD
+    EPYC) it ran 43-49x slower than float32, 4.3 s against 88 ms at 450 x 3000 x 3000
+    (``benchmarks/bench_solvers.py``).
     """
     return a_i8.astype(np.float32) @ b_i8.astype(np.float32)
 
