@@ -126,10 +126,11 @@ class DemoConfig:
     # from 1.21 m to 0.93 m for 3x the inference time (BENCHMARKS.md).
     phase_passes: int = 4
     # Fraction of the most reliable points the solver gets (eq. selection; the paper: half).
-    # The demo gives it every point: over eight TRR models on five worlds every point gave the
-    # lower mean error on seven (world 0: 0.514 -> 0.374 m median, 48.7 -> 57.7 % under 0.5 m;
-    # world 1: 0.648 -> 0.571 m), and since SC2-PCR's count product runs as a float32 GEMM it
-    # costs ~40 ms a frame more (BENCHMARKS.md, "Pose solvers" and "Every point to the solver").
+    # The demo gives it every point: over eight paired runs on worlds 0-2 (training seeds
+    # 20-22) every point gave the lower mean error on seven and the lower median on seven
+    # (averages 0.480 -> 0.426 m mean, 0.434 -> 0.381 m median), and since SC2-PCR's count
+    # product runs as a float32 GEMM it costs ~40 ms a frame (BENCHMARKS.md, "Pose solvers"
+    # and "Every point to the solver: the demo's default").
     select_ratio: float = 1.0
     # Wall-clock budget of the whole demo, s (0: none). Training ends early, its cosine with
     # it, when the rest would not fit (leader.train.budget): by the budget less a margin, and

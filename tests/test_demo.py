@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import pytest
 
+from leader.config import to_dict
 from leader.demo import (
     DemoConfig,
     _reliable_half_text,
@@ -154,4 +155,8 @@ def test_the_residual_check_reads_the_reliable_half_whatever_share_the_solver_go
 
 
 def test_the_demo_gives_the_solver_every_point_unless_told():
-    assert DemoConfig().select_ratio == 1.0
+    """The default demo's report says its solver got every point, for any loss."""
+    for loss in ("trr", "mean"):
+        cfg = replace(DemoConfig(), train=replace(DemoConfig().train, loss=loss))
+        summary = {"config": to_dict(cfg), "select_ratio": cfg.select_ratio}
+        assert _solver_points(summary).startswith("every point")
