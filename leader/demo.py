@@ -126,9 +126,9 @@ class DemoConfig:
     # from 1.21 m to 0.93 m for 3x the inference time (BENCHMARKS.md).
     phase_passes: int = 4
     # Fraction of the most reliable points the solver gets (eq. selection; the paper: half).
-    # The demo gives it every point: over eight paired runs on worlds 0-2 (training seeds
-    # 20-22) every point gave the lower mean error on seven and the lower median on seven
-    # (averages 0.480 -> 0.426 m mean, 0.434 -> 0.381 m median), and since SC2-PCR's count
+    # The demo gives it every point: over nine paired runs on worlds 0-2 (training seeds
+    # 20-22) every point gave the lower mean error on eight and the lower median on eight
+    # (averages 0.449 -> 0.401 m mean, 0.408 -> 0.360 m median), and since SC2-PCR's count
     # product runs as a float32 GEMM it costs ~40 ms a frame (BENCHMARKS.md, "Pose solvers"
     # and "Every point to the solver: the demo's default").
     select_ratio: float = 1.0
