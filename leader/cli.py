@@ -398,8 +398,8 @@ def demo(
              "training only (default: the demo's 0).", min=0.0, max=0.99,
         show_default=False)] = None,
     loss: Annotated[Loss, typer.Option(
-        help="Training loss. `mean` trains no reliability, so its model is evaluated on "
-             "every point, not the reliable half.")] = Loss.trr,
+        help="Training loss. `mean` trains no reliability, so a --select-ratio below 1 "
+             "has nothing to rank its points by.")] = Loss.trr,
     select_ratio: Annotated[float | None, typer.Option(
         help="Fraction of the most reliable points the solver gets (default: the demo's "
              "1.0: every point; the paper's TRR at test keeps 0.5).",
