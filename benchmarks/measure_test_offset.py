@@ -118,8 +118,8 @@ def main() -> None:
     # Train the demo's recipe once, on the first variant.
     spec, root = specs[first], roots[first]
     run = f"train{args.world}{tag}" + ("" if args.copies is None else f"-copies{args.copies}")
-    result, _ = train_demo_model(demo, spec, root, args.out / run,
-                                 demo_preprocess(demo, spec), progress=False)
+    result = train_demo_model(demo, spec, root, args.out / run, demo_preprocess(demo, spec),
+                              progress=False).result
 
     rows = []
     for v in variants:

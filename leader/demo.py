@@ -33,6 +33,7 @@ DEMO_AUGMENT = AugmentConfig(copies=3, xy_sigma_m=1.0)  # see DemoConfig.augment
 DEMO_FRESH_COPIES = 0.0  # see DemoConfig.fresh_copies
 DEMO_GROUND_CLEARANCE = 0.25  # see DemoConfig.ground_clearance
 DEMO_TRAIN_STEPS = 4040  # see DemoConfig.train_steps
+DEMO_REFERENCE_VOXELS = 8000.0  # see DemoConfig.reference_voxels
 
 
 def demo_epochs(num_samples: int, batch_size: int, train_steps: int) -> int:
@@ -78,6 +79,16 @@ class DemoConfig:
     # on worlds 0-2 and ran 13-15 minutes: the test error is one of generalisation, not of fit
     # (BENCHMARKS.md, "More steps, and the residual on the training frames themselves").
     train_steps: int = DEMO_TRAIN_STEPS
+    # The step budget is one of compute: train_steps are for training samples of
+    # reference_voxels input voxels on average (nclt-tiny worlds 0 and 1: 8,030 and 7,933), and
+    # a world of sparser scans trains proportionally more steps (denser: fewer), the scale kept
+    # within step_scale_limits. A step's time is proportional to its voxels (19-21 us per
+    # voxel of a scan on worlds 0-4), so every world trains about as long, and the worlds that
+    # finished early get the steps they lacked: world 4 (5,647 voxels, training drives over
+    # 150 x 150 m, its loss still falling) went from 0.78 to 0.57 m median error at 1.5x the
+    # steps (BENCHMARKS.md, "Steps by voxels"). Worlds 0 and 1 keep their epochs.
+    reference_voxels: float = DEMO_REFERENCE_VOXELS
+    step_scale_limits: tuple[float, float] = (2 / 3, 1.5)
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
     # the voxels, a 1.4x faster step, so 70 epochs cost what 50 cost. Over training seeds 20
     # and 22 on worlds 0-2 it cut the mean median error from 1.01 to 0.93 m, the mean error
@@ -197,8 +208,9 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     t1 = time.perf_counter()
     preprocess = demo_preprocess(cfg, spec)
     budget = training_budget(cfg, len(split_frames(spec, root, "test", cfg.every_test)), t0)
-    result, train_cfg = train_demo_model(cfg, spec, root, out / "train", preprocess,
-                                         budget=budget, progress=progress)
+    trained = train_demo_model(cfg, spec, root, out / "train", preprocess, budget=budget,
+                               progress=progress)
+    result = trained.result
     t2 = time.perf_counter()
     select_ratio = cfg.select_ratio
     evaluation = EvalConfig(every=cfg.every_test, phase_passes=cfg.phase_passes,
@@ -219,7 +231,8 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
     summary = {
         "config": to_dict(cfg), "sequences": sequences,
         "train": {"steps": result.steps, "planned_steps": result.planned_steps,
-                  "epochs": train_cfg.epochs,
+                  "epochs": trained.config.epochs,
+                  "mean_input_voxels": trained.mean_voxels,
                   "first_loss": result.losses[0],
                   "last_loss": result.losses[-1]},
         "select_ratio": select_ratio, "eval": normal.as_dict(), "eval_random_yaw": turned.as_dict(),
@@ -234,35 +247,61 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
 
 def _steps_text(train: dict) -> str:
     planned = train.get("planned_steps", train["steps"])
+    voxels = train.get("mean_input_voxels")
+    sized = "" if voxels is None else f", sized for samples of {voxels:,.0f} input voxels"
     if train["steps"] >= planned:
-        return f"{train['steps']} steps"
-    return f"{train['steps']} steps (of {planned}: the rest did not fit the time budget)"
+        return f"{train['steps']} steps{sized}"
+    return (f"{train['steps']} steps (of {planned}{sized}: the rest did not fit the time "
+            "budget)")
+
+
+@dataclass(frozen=True)
+class DemoTraining:
+    """A trained demo model, the configuration it ran and the voxels that sized it."""
+
+    result: TrainResult
+    config: TrainConfig
+    mean_voxels: float  # input voxels of a training sample, on average
 
 
 def train_demo_model(cfg: DemoConfig, spec: DatasetSpec, root: Path, out_dir: Path,
                      preprocess: PreprocessConfig, *, budget: TimeBudget | None = None,
-                     progress: bool = True) -> tuple[TrainResult, TrainConfig]:
-    """Train the demo's recipe on the training split of ``root``; (result, the config run)."""
-    from leader.data.sequence import split_frames
+                     progress: bool = True) -> DemoTraining:
+    """Train the demo's recipe on the training split of ``root``, its steps sized by the
+    prepared samples' voxels (DemoConfig.reference_voxels)."""
     from leader.data.stream import LoaderConfig
-    from leader.train.workflow import DataConfig, train_on_dataset
+    from leader.train.workflow import DataConfig, mean_input_voxels, train_on_dataset
 
     data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
                       fresh_copy_prob=cfg.fresh_copies)
-    train_cfg = _train_config(cfg, len(split_frames(spec, root, "train")))
+    sized: dict = {}
+
+    def plan(samples) -> TrainConfig:
+        sized["voxels"] = mean_input_voxels(samples)
+        sized["config"] = _train_config(cfg, len(samples), sized["voxels"])
+        return sized["config"]
+
     # one worker: the training step already uses both cores of the machine the demo targets
-    result = train_on_dataset(spec, root, out_dir, train_cfg, data, preprocess,
-                              progress=progress, loader=LoaderConfig(workers=1), budget=budget)
-    return result, train_cfg
+    result = train_on_dataset(spec, root, out_dir, cfg.train, data, preprocess,
+                              progress=progress, loader=LoaderConfig(workers=1), budget=budget,
+                              plan=plan)
+    return DemoTraining(result, sized["config"], sized["voxels"])
 
 
-def _train_config(cfg: DemoConfig, num_frames: int) -> TrainConfig:
-    """cfg.train with the epochs of cfg.train_steps over ``num_frames`` and their copies."""
+def demo_steps(cfg: DemoConfig, mean_voxels: float) -> int:
+    """cfg.train_steps scaled to samples of ``mean_voxels`` input voxels (reference_voxels)."""
+    low, high = cfg.step_scale_limits
+    scale = min(max(cfg.reference_voxels / mean_voxels, low), high)
+    return round(cfg.train_steps * scale)
+
+
+def _train_config(cfg: DemoConfig, num_samples: int, mean_voxels: float) -> TrainConfig:
+    """cfg.train with the epochs of its step budget over ``num_samples`` samples of
+    ``mean_voxels`` input voxels on average (scans and their copies)."""
     if not cfg.train_steps:
         return cfg.train
-    num_samples = num_frames * (1 + cfg.augment.copies)
     return replace(cfg.train, epochs=demo_epochs(num_samples, cfg.train.batch_size,
-                                                 cfg.train_steps))
+                                                 demo_steps(cfg, mean_voxels)))
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from leader.demo import (
     acceptance,
     demo_figures,
 )
+from leader.errors import ConfigError
 
 
 def _summary() -> dict:
@@ -87,20 +88,51 @@ def test_the_demo_reads_its_world_with_the_spec_of_the_presets_layout(tmp_path, 
     assert seen == ["nclt-tiny", "oxford-tiny"]
 
 
-def test_the_step_budget_gives_the_same_steps_whatever_the_training_split():
+def test_the_step_budget_gives_the_same_compute_whatever_the_training_split():
     from dataclasses import replace
 
-    from leader.demo import DemoConfig, _train_config, demo_epochs
+    from leader.demo import DemoConfig, _train_config, demo_epochs, demo_steps
 
-    # nclt-tiny worlds 0-4 (146, 150, 146, 144, 148 training frames) and oxford-tiny (74), each
-    # with three moved copies per frame, batch 4: 146, 150, 146, 144, 148 and 74 batches an
-    # epoch, 4,040 steps.
+    # nclt-tiny worlds 0-4 (146, 149, 146, 144, 148 training frames) and oxford-tiny (74), each
+    # with three moved copies per frame, batch 4, and their samples' mean input voxels
+    # (measured on the demo's data): worlds 0 and 1 keep their 4,088 and 4,023 steps, the
+    # sparser worlds get more, in proportion.
     cfg = DemoConfig()
-    epochs = [_train_config(cfg, n).epochs for n in (146, 150, 146, 144, 148, 74)]
-    assert epochs == [28, 27, 28, 28, 27, 55]
+    worlds = [(146, 8030.1), (149, 7933.0), (146, 6288.2), (144, 6463.4), (148, 5646.8),
+              (74, 6418.0)]
+    epochs = [_train_config(cfg, 4 * n, v).epochs for n, v in worlds]
+    assert epochs == [28, 27, 35, 35, 39, 68]
+    assert [e * n for e, (n, _) in zip(epochs, worlds, strict=True)] == \
+        [4088, 4023, 5110, 5040, 5772, 5032]
+    assert demo_steps(cfg, cfg.reference_voxels) == cfg.train_steps
+    assert demo_steps(cfg, 2 * cfg.reference_voxels) == 2693  # 4,040 / 1.5, not / 2
+    assert demo_steps(cfg, cfg.reference_voxels / 3) == 6060  # 1.5x, not 3x
     assert demo_epochs(1, 4, 10) == 10 and demo_epochs(10_000, 4, 10) == 1  # at least one
     explicit = replace(cfg, train=replace(cfg.train, epochs=3), train_steps=0)
-    assert _train_config(explicit, 146).epochs == 3
+    assert _train_config(explicit, 4 * 146, 5000.0).epochs == 3
+
+
+def test_the_mean_input_voxels_read_held_and_cached_samples(tmp_path):
+    import numpy as np
+
+    from leader.data.cache import CacheEntry, SampleCache
+    from leader.data.learning import TrainingSample, save_sample
+    from leader.data.stream import CachedSamples
+    from leader.train.workflow import mean_input_voxels
+
+    def sample(n: int) -> TrainingSample:
+        return TrainingSample(np.zeros((n, 3), np.int64), np.zeros((n, 3), np.float32),
+                              np.zeros((1, 3), np.int64), np.zeros((1, 3), np.float32))
+
+    held = [sample(n) for n in (10, 20, 60)]
+    assert mean_input_voxels(held) == 30.0
+    assert mean_input_voxels(held, at_most=2) == 35.0  # the first and the last
+    for i, s in enumerate(held):
+        save_sample(tmp_path / f"s{i}.npz", s)
+    cache = SampleCache(tmp_path, tuple(CacheEntry(f"s{i}", i, 0) for i in range(3)))
+    assert mean_input_voxels(CachedSamples(cache)) == 30.0
+    with pytest.raises(ConfigError, match="no training samples"):
+        mean_input_voxels([])
 
 
 def test_the_time_budget_keeps_room_for_the_evaluations():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +23,18 @@ from leader.preprocess import PreprocessConfig
 from leader.train.budget import TimeBudget
 from leader.train.distributed import DistContext
 from leader.train.resume import check_resume
-from leader.train.trainer import STATE_FILE, TrainConfig, TrainExtras, TrainResult, train
+from leader.train.trainer import (
+    STATE_FILE,
+    Samples,
+    TrainConfig,
+    TrainExtras,
+    TrainResult,
+    train,
+)
+
+# The configuration to run, decided from the prepared training samples (the demo sizes its
+# steps by their voxels): called once, after preprocessing, on every process alike.
+TrainPlan = Callable[[Samples], TrainConfig]
 
 
 @dataclass(frozen=True)
@@ -56,10 +68,12 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
                      config: TrainConfig, data: DataConfig = DataConfig(),
                      preprocess: PreprocessConfig | None = None, progress: bool = True,
                      loader: LoaderConfig | None = None, force: bool = False,
-                     budget: TimeBudget | None = None) -> TrainResult:
+                     budget: TimeBudget | None = None, plan: TrainPlan | None = None
+                     ) -> TrainResult:
     """Train on the training split of ``root``; writes the resolved configs into ``out_dir``.
 
-    With a ``budget``, training ends by its deadline (preprocessing counts against it).
+    With a ``budget``, training ends by its deadline (preprocessing counts against it). With a
+    ``plan``, the configuration run is ``plan(samples)`` instead of ``config``.
     """
     ctx = DistContext.current()
     out = Path(out_dir)
@@ -75,11 +89,12 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
         check_resume(out / "run_config.json", resolved, RESUME_MAY_CHANGE | {"train"}, force,
                      {"data": to_dict(DataConfig())})
     ctx.barrier()  # every process has read the saved file before process 0 replaces it
+    stride = make_config(config.preset).encoder.total_stride
+    samples = _samples(frames, spec, pre, center, stride, out, data, progress and ctx.main, ctx)
+    config = config if plan is None else plan(samples)
     if ctx.main:
         atomic_write_text(out / "run_config.json",
                           json.dumps(resolved | {"train": to_dict(config)}, indent=2))
-    stride = make_config(config.preset).encoder.total_stride
-    samples = _samples(frames, spec, pre, center, stride, out, data, progress and ctx.main, ctx)
     validation = None
     if data.val_split:
         val_frames = split_frames(spec, root, data.val_split, data.val_every)
@@ -88,6 +103,15 @@ def train_on_dataset(spec: DatasetSpec, root: str | Path, out_dir: str | Path,
                                          compress=data.compress), False, ctx)
     return train(config, samples, pre, center, out, progress,
                  extras=TrainExtras(validation, loader or LoaderConfig(), force, budget=budget))
+
+
+def mean_input_voxels(samples: Samples, at_most: int = 1024) -> float:
+    """Mean input voxels of ``at_most`` evenly spaced training samples (all, if fewer)."""
+    if not len(samples):
+        raise ConfigError("no training samples: cannot measure their voxels")
+    picks = np.unique(np.linspace(0, len(samples) - 1, min(at_most, len(samples))).round())
+    load = samples.cache.load if isinstance(samples, CachedSamples) else samples.__getitem__
+    return float(np.mean([len(load(int(i)).coords_m3) for i in picks]))
 
 
 def _samples(frames, spec, pre, center, stride, out: Path, data: DataConfig, progress: bool,
