@@ -372,7 +372,8 @@ def demo(
         show_default=False)] = None,
     epochs: Annotated[int | None, typer.Option(
         help="Training epochs of the tiny network (default: the whole epochs nearest to "
-             "the demo's 4,040 steps: 27-28 on nclt-tiny, 55 on oxford-tiny).",
+             "the demo's 4,040 steps for samples of 8,000 input voxels, scaled by the "
+             "training samples' own, at most 1.5x: 27-39 on nclt-tiny worlds 0-4).",
         min=1, show_default=False)] = None,
     voxel_size: Annotated[float | None, typer.Option(
         help="Voxel size, m (default: the demo's 0.3; the paper's is 0.2).",

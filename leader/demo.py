@@ -19,6 +19,7 @@ import numpy as np
 from leader.config import ProjectionConfig, to_dict
 from leader.data.augment import AugmentConfig
 from leader.data.specs import DatasetSpec
+from leader.errors import ConfigError
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.loss import get_loss
@@ -85,8 +86,9 @@ class DemoConfig:
     # within step_scale_limits. A step's time is proportional to its voxels (19-21 us per
     # voxel of a scan on worlds 0-4), so every world trains about as long, and the worlds that
     # finished early get the steps they lacked: world 4 (5,647 voxels, training drives over
-    # 150 x 150 m, its loss still falling) went from 0.78 to 0.57 m median error at 1.5x the
-    # steps (BENCHMARKS.md, "Steps by voxels"). Worlds 0 and 1 keep their epochs.
+    # 150 x 150 m, its loss still falling) went from 0.78 to 0.49 m median error at 1.44x the
+    # steps, world 3 and oxford-tiny now meet the 1 m residual; world 2 lost 0.03 m of median
+    # (BENCHMARKS.md, "Steps by voxels"). Worlds 0 and 1 keep their epochs, bit for bit.
     reference_voxels: float = DEMO_REFERENCE_VOXELS
     step_scale_limits: tuple[float, float] = (2 / 3, 1.5)
     # A coarser grid than the paper's (0.3 m and 672 azimuth bins, not 0.2 m and 1,024): 0.62x
@@ -155,6 +157,13 @@ class DemoConfig:
     # study, at 4 phase passes (scaled by phase_passes / 4): they took the time of 3.0-6.2
     # steps per frame on the two machine kinds (BENCHMARKS.md).
     eval_steps_per_frame: float = 6.5
+
+    def __post_init__(self) -> None:
+        low, high = self.step_scale_limits
+        if not (self.reference_voxels > 0 and 0 < low <= 1 <= high):
+            raise ConfigError("demo: expected reference_voxels > 0 and step_scale_limits "
+                              f"(low, high) with 0 < low <= 1 <= high, got "
+                              f"{self.reference_voxels}, {self.step_scale_limits}")
 
 
 def demo_preprocess(cfg: DemoConfig, spec: DatasetSpec) -> PreprocessConfig:
@@ -247,12 +256,12 @@ def run_demo(out_dir: str | Path, cfg: DemoConfig = DemoConfig(), progress: bool
 
 def _steps_text(train: dict) -> str:
     planned = train.get("planned_steps", train["steps"])
-    voxels = train.get("mean_input_voxels")
-    sized = "" if voxels is None else f", sized for samples of {voxels:,.0f} input voxels"
-    if train["steps"] >= planned:
-        return f"{train['steps']} steps{sized}"
-    return (f"{train['steps']} steps (of {planned}{sized}: the rest did not fit the time "
-            "budget)")
+    notes = []
+    if train.get("mean_input_voxels") is not None:
+        notes.append(f"sized for samples of {train['mean_input_voxels']:,.0f} input voxels")
+    if train["steps"] < planned:
+        notes.append(f"of {planned}: the rest did not fit the time budget")
+    return f"{train['steps']} steps" + (f" ({'; '.join(notes)})" if notes else "")
 
 
 @dataclass(frozen=True)
@@ -261,7 +270,8 @@ class DemoTraining:
 
     result: TrainResult
     config: TrainConfig
-    mean_voxels: float  # input voxels of a training sample, on average
+    mean_voxels: float | None  # input voxels of a training sample, on average (None: epochs
+    # given, nothing sized)
 
 
 def train_demo_model(cfg: DemoConfig, spec: DatasetSpec, root: Path, out_dir: Path,
@@ -274,11 +284,12 @@ def train_demo_model(cfg: DemoConfig, spec: DatasetSpec, root: Path, out_dir: Pa
 
     data = DataConfig(center_mode=cfg.center_mode, augment=cfg.augment,
                       fresh_copy_prob=cfg.fresh_copies)
-    sized: dict = {}
+    sized: dict = {"voxels": None, "config": cfg.train}
 
     def plan(samples) -> TrainConfig:
-        sized["voxels"] = mean_input_voxels(samples)
-        sized["config"] = _train_config(cfg, len(samples), sized["voxels"])
+        if cfg.train_steps:
+            sized["voxels"] = mean_input_voxels(samples)
+            sized["config"] = _train_config(cfg, len(samples), sized["voxels"])
         return sized["config"]
 
     # one worker: the training step already uses both cores of the machine the demo targets

@@ -6,6 +6,8 @@ Rays of an HDL-32E-like sensor are intersected with a ground plane and random ax
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 HDL32_ELEVATIONS_DEG = np.linspace(-30.67, 10.67, 32)
@@ -78,3 +80,27 @@ def voxelize_cylindrical(points_n4: np.ndarray, voxel: float = 0.2, bins: int = 
     c, first = np.unique(c, axis=0, return_index=True)
     feats = np.stack([r[first], p[first, 2], p[first, 3] / 255.0], axis=1).astype(np.float32)
     return c, feats
+
+
+def write_tiny_nclt(root: Path, columns: int = 120) -> tuple:
+    """(spec, root): one training and one test sequence of 4 sparse scans each, in NCLT layout;
+    the test drive's first two frames lie beside the training drive, the last two far off."""
+    from leader.data.formats.ground_truth_h5 import write_sgloc_h5
+    from leader.data.formats.nclt import write_velodyne_sync
+    from leader.data.formats.splits import write_split
+    from leader.data.specs import load_spec
+    from leader.geometry.se3 import make_pose, rot_z
+    from synth.motion.mounts import nclt_points  # velodyne_sync files are z down
+
+    spec = load_spec("synthetic-nclt")
+    for seq, xs in ((spec.train[0], (0.0, 1.0, 2.0, 3.0)), (spec.test[0], (1.2, 1.8, 9, 9))):
+        stamps = np.array([1_000_000 + 200_000 * k for k in range(4)], dtype=np.int64)
+        poses = np.stack([make_pose(rot_z(0.2 * k), [x, 0.0, 0.0]) for k, x in enumerate(xs)])
+        for k, t in enumerate(stamps):
+            pts = scan(seed=k, columns=columns, max_range=40.0)
+            write_velodyne_sync(spec.scan_path(root, seq, int(t)), nclt_points(pts[:, :3]),
+                                pts[:, 3].astype(np.uint8), np.zeros(len(pts), np.uint8))
+        write_sgloc_h5(spec.ground_truth_path(root, seq), stamps, poses)
+    write_split(spec.split_path(root, "train"), [spec.train[0]])
+    write_split(spec.split_path(root, "test"), [spec.test[0]])
+    return spec, root

@@ -14,9 +14,6 @@ import torch
 
 from leader.config import ProjectionConfig
 from leader.data.augment import AugmentConfig
-from leader.data.formats.ground_truth_h5 import write_sgloc_h5
-from leader.data.formats.nclt import write_velodyne_sync
-from leader.data.formats.splits import write_split
 from leader.data.specs import load_spec
 from leader.errors import ConfigError
 from leader.eval.ablate import QUICK, StudySetting, run_ablation
@@ -28,7 +25,6 @@ from leader.model import LeaderNet, make_config
 from leader.pose import reliability_groups
 from leader.preprocess import PreprocessConfig, preprocess_scan
 from leader.relocalizer import Relocalizer
-from synth.motion.mounts import nclt_points  # velodyne_sync files are z down
 from tests import scenes
 from tests.fitting import overfit_tiny
 
@@ -136,19 +132,7 @@ TINY = StudySetting(train=replace(QUICK.train, warmup_steps=0), train_steps=1,
 @pytest.fixture(scope="module")
 def tiny_dataset(tmp_path_factory):
     """One training and one test sequence of 4 sparse scans each, written in NCLT layout."""
-    root = tmp_path_factory.mktemp("ablate_data")
-    spec = load_spec("synthetic-nclt")
-    for seq, xs in ((spec.train[0], (0.0, 1.0, 2.0, 3.0)), (spec.test[0], (1.2, 1.8, 9, 9))):
-        stamps = np.array([1_000_000 + 200_000 * k for k in range(4)], dtype=np.int64)
-        poses = np.stack([make_pose(rot_z(0.2 * k), [x, 0.0, 0.0]) for k, x in enumerate(xs)])
-        for k, t in enumerate(stamps):
-            pts = scenes.scan(seed=k, columns=120, max_range=40.0)
-            write_velodyne_sync(spec.scan_path(root, seq, int(t)), nclt_points(pts[:, :3]),
-                                pts[:, 3].astype(np.uint8), np.zeros(len(pts), np.uint8))
-        write_sgloc_h5(spec.ground_truth_path(root, seq), stamps, poses)
-    write_split(spec.split_path(root, "train"), [spec.train[0]])
-    write_split(spec.split_path(root, "test"), [spec.test[0]])
-    return spec, root
+    return scenes.write_tiny_nclt(tmp_path_factory.mktemp("ablate_data"))
 
 
 def test_stretch_selection_keeps_the_test_frames_along_it(tiny_dataset):

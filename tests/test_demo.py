@@ -110,6 +110,9 @@ def test_the_step_budget_gives_the_same_compute_whatever_the_training_split():
     assert demo_epochs(1, 4, 10) == 10 and demo_epochs(10_000, 4, 10) == 1  # at least one
     explicit = replace(cfg, train=replace(cfg.train, epochs=3), train_steps=0)
     assert _train_config(explicit, 4 * 146, 5000.0).epochs == 3
+    for bad in ({"reference_voxels": 0.0}, {"step_scale_limits": (1.2, 1.5)}):
+        with pytest.raises(ConfigError, match="step_scale_limits"):
+            replace(cfg, **bad)
 
 
 def test_the_mean_input_voxels_read_held_and_cached_samples(tmp_path):
@@ -150,6 +153,8 @@ def test_the_time_budget_keeps_room_for_the_evaluations():
     assert _steps_text({"steps": 2555, "planned_steps": 2555}) == "2555 steps"
     assert "of 2555" in _steps_text({"steps": 2400, "planned_steps": 2555})
     assert _steps_text({"steps": 2555}) == "2555 steps"  # a report written before the budget
+    assert _steps_text({"steps": 5772, "planned_steps": 5772, "mean_input_voxels": 5646.8}) \
+        == "5772 steps (sized for samples of 5,647 input voxels)"
 
 
 def test_the_report_lists_figures_not_the_datasets_png_scans(tmp_path):
@@ -192,3 +197,32 @@ def test_the_demo_gives_the_solver_every_point_unless_told():
         cfg = replace(DemoConfig(), train=replace(DemoConfig().train, loss=loss))
         summary = {"config": to_dict(cfg), "select_ratio": cfg.select_ratio}
         assert _solver_points(summary).startswith("every point")
+
+
+def test_the_demo_trains_the_steps_its_samples_voxels_ask_for(tmp_path):
+    import json
+
+    import numpy as np
+
+    from leader.data.augment import AugmentConfig
+    from leader.demo import demo_preprocess, train_demo_model
+    from tests import scenes
+
+    spec, root = scenes.write_tiny_nclt(tmp_path / "data")
+    # 4 training scans, no copies: one batch an epoch; 2 steps at the reference, so 3 (1.5x) on
+    # these sparse scans and 2 / 1.5 -> 1 on scans "twice as dense" as the reference
+    base = DemoConfig(train=replace(DemoConfig().train, warmup_steps=0), train_steps=2,
+                      augment=AugmentConfig(), reference_voxels=1e9)
+    for cfg, steps in ((base, 3), (replace(base, reference_voxels=1.0), 1)):
+        out = tmp_path / f"train{steps}"
+        trained = train_demo_model(cfg, spec, root, out, demo_preprocess(cfg, spec),
+                                   progress=False)
+        assert trained.result.steps == trained.config.epochs == steps
+        saved = json.loads((out / "run_config.json").read_text())["train"]
+        assert saved["epochs"] == steps  # the resolved config is the one run
+        voxels = [len(np.load(f)["coords"]) for f in sorted(out.glob("cache/*/*.npz"))]
+        assert len(voxels) == 4 and trained.mean_voxels == pytest.approx(np.mean(voxels))
+    explicit = replace(base, train=replace(base.train, epochs=2), train_steps=0)  # --epochs 2
+    trained = train_demo_model(explicit, spec, root, tmp_path / "explicit",
+                               demo_preprocess(explicit, spec), progress=False)
+    assert trained.result.steps == 2 and trained.mean_voxels is None
