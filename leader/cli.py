@@ -398,6 +398,10 @@ def demo(
         help="Dropout between the two convolutions of every encoder residual block, in "
              "training only (default: the demo's 0).", min=0.0, max=0.99,
         show_default=False)] = None,
+    coordinate_scale: Annotated[float | None, typer.Option(
+        help="Metres per network output unit of the scene coordinates (default: the "
+             "demo's 20; the paper's 1).",
+        callback=lambda v: v if v is None else _positive(v), show_default=False)] = None,
     loss: Annotated[Loss, typer.Option(
         help="Training loss. `mean` trains no reliability, so a --select-ratio below 1 "
              "has nothing to rank its points by.")] = Loss.trr,
@@ -435,6 +439,8 @@ def demo(
                                 weight_decay=base.train.weight_decay if weight_decay is None
                                 else weight_decay,
                                 dropout=base.train.dropout if dropout is None else dropout,
+                                coordinate_scale=base.train.coordinate_scale
+                                if coordinate_scale is None else coordinate_scale,
                                 loss=loss.value),
                   train_steps=0 if epochs else base.train_steps,
                   fresh_copies=base.fresh_copies if fresh_copies is None else fresh_copies,

@@ -234,14 +234,15 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--epochs", "3",
                                      "--voxel-size", "0.2", "--azimuth-bins", "1024",
                                      "--fresh-copies", "0.25", "--augment-xy-sigma", "0.5",
-                                     "--weight-decay", "0", "--train-seed", "21"])
+                                     "--weight-decay", "0", "--train-seed", "21",
+                                     "--coordinate-scale", "12.5"])
     assert result.exit_code == 0, result.output
     cfg = seen[-1]
     assert (cfg.train.epochs, cfg.projection.voxel_size, cfg.projection.azimuth_bins,
             cfg.fresh_copies, cfg.train.weight_decay, cfg.train.seed, cfg.seed
             ) == (3, 0.2, 1024, 0.25, 0.0, 21, 0)
     assert cfg.train == dataclasses.replace(demo.DEMO_RECIPE, epochs=3, weight_decay=0.0,
-                                            seed=21)
+                                            seed=21, coordinate_scale=12.5)
     assert cfg.augment == dataclasses.replace(demo.DEMO_AUGMENT, xy_sigma_m=0.5)
     result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--augment-copies", "1",
                                      "--dropout", "0.1", "--loss", "mean",
@@ -271,6 +272,9 @@ def test_demo_options_reach_its_config(tmp_path, demo_configs):
     assert f"the demo's {demo.DEMO_GROUND_CLEARANCE:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.weight_decay:g};" in help_text
     assert f"the demo's {demo.DEMO_RECIPE.seed})." in help_text
+    assert f"the demo's {demo.DEMO_RECIPE.coordinate_scale:g}; the paper's 1)." in help_text
+    assert_refused(runner.invoke(cli.app, ["demo", "--coordinate-scale", "0"]),
+                   "expected a finite number > 0, got 0.0")
     assert f"the demo's {demo.DemoConfig().select_ratio:.1f}: every point;" in help_text
 
 
