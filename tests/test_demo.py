@@ -209,8 +209,8 @@ def test_the_demo_trains_the_steps_its_samples_voxels_ask_for(tmp_path):
     from tests import scenes
 
     spec, root = scenes.write_tiny_nclt(tmp_path / "data")
-    # 4 training scans, no copies: one batch an epoch; 2 steps at the reference, so 3 (1.5x) on
-    # these sparse scans and 2 / 1.5 -> 1 on scans "twice as dense" as the reference
+    # 4 training scans, no copies: one batch an epoch; 2 steps at the reference, so 3 (the 1.5x
+    # cap) on scans far sparser than it and round(2 x 2/3) = 1 (the 2/3 floor) on far denser
     base = DemoConfig(train=replace(DemoConfig().train, warmup_steps=0), train_steps=2,
                       augment=AugmentConfig(), reference_voxels=1e9)
     for cfg, steps in ((base, 3), (replace(base, reference_voxels=1.0), 1)):
