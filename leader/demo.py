@@ -70,6 +70,10 @@ class DemoConfig:
     # gain held on every world, the median's not on world 0; 0.3 was inside that spread
     # (better on three worlds of five, worse on two). An average of the weights (EMA) bought
     # nothing: the cosine's end already averages them.
+    # The coordinate scale stays CPU_RECIPE's 20 m per output unit: 33 was inside the seed
+    # spread over 15 pairs on worlds 0-4, 6 and oxford-tiny (lower mean error on 9, median on
+    # 7, residual on 8), a gain at both seeds only on world 6; it lost world 3's and
+    # oxford-tiny's 1 m residual (BENCHMARKS.md, "The coordinate scale over three training seeds").
     train: TrainConfig = DEMO_RECIPE
     # The training budget in steps, not epochs: the demo's time is set by its steps, and a
     # preset's training split may hold any number of frames. Training runs the whole epochs
