@@ -214,6 +214,9 @@ def train_command(
     azimuth_bins: Annotated[int, typer.Option(
         help="Azimuth bins L_x (paper: 1024), a multiple of the 16-bin phase step.",
         callback=_azimuth_bins)] = 1024,
+    max_range: Annotated[float, typer.Option(
+        help="Points at least this far from the sensor are dropped, m (paper: 100).",
+        callback=_positive)] = 100.0,
     ground_clearance: Annotated[float | None, typer.Option(
         help="Drop the points at most this many m above the fitted ground (default: keep "
              "every point, as the paper does; the demo's is 0.25).", show_default=False)
@@ -272,7 +275,8 @@ def train_command(
                          precision=precision.value, grad_clip=grad_clip,
                          weight_decay=weight_decay, dropout=dropout)
     pre = preprocess_config_for(spec, rectifier=rectifier.value, projection=ProjectionConfig(
-        voxel_size=voxel_size, azimuth_bins=azimuth_bins), ground_clearance=ground_clearance)
+        voxel_size=voxel_size, azimuth_bins=azimuth_bins, max_range=max_range),
+        ground_clearance=ground_clearance)
     data = DataConfig(every=every, center_mode=center.value,
                       augment=AugmentConfig(copies=augment_copies, xy_sigma_m=augment_xy_sigma,
                                             z_sigma_m=augment_z_sigma), stream=stream,
@@ -381,6 +385,10 @@ def demo(
     azimuth_bins: Annotated[int | None, typer.Option(
         help="Azimuth bins, a multiple of 16 (default: the demo's 672; the paper's 1024).",
         callback=lambda v: v if v is None else _azimuth_bins(v), show_default=False)] = None,
+    max_range: Annotated[float | None, typer.Option(
+        help="Points at least this far from the sensor are dropped, m (default: the demo's "
+             "100, the paper's).",
+        callback=lambda v: v if v is None else _positive(v), show_default=False)] = None,
     fresh_copies: Annotated[float | None, typer.Option(
         help="Chance a training scan is replaced by a new moved copy each epoch (default: "
              "the demo's).", min=0.0, max=1.0, show_default=False)] = None,
@@ -428,7 +436,8 @@ def demo(
     base = DemoConfig()
     grid = base.projection
     projection = replace(grid, voxel_size=voxel_size or grid.voxel_size,
-                         azimuth_bins=azimuth_bins or grid.azimuth_bins)
+                         azimuth_bins=azimuth_bins or grid.azimuth_bins,
+                         max_range=max_range or grid.max_range)
     augment = replace(base.augment,
                       copies=base.augment.copies if augment_copies is None else augment_copies,
                       xy_sigma_m=base.augment.xy_sigma_m if augment_xy_sigma is None

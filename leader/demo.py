@@ -20,6 +20,7 @@ from leader.config import ProjectionConfig, to_dict
 from leader.data.augment import AugmentConfig
 from leader.data.specs import DatasetSpec
 from leader.errors import ConfigError
+from leader.eval.evaluate import EvalReport
 from leader.eval.metrics import PoseMetrics
 from leader.io import atomic_write_text
 from leader.loss import get_loss
@@ -399,6 +400,7 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         *_metrics_rows(normal.per_sequence | {"all": normal.overall}), "",
         f"Median scene-coordinate residual of {_solver_points(s)}, median over frames: "
         f"{normal.median_selected_residual_m:.2f} m" + _reliable_half_text(s) + ".", "",
+        *scene_error_lines(normal),
         "## The same scans, each turned by a random yaw", "",
         *_metrics_rows(turned.per_sequence | {"all": turned.overall}), "",
         "## Yaw study on one test scan", "",
@@ -420,6 +422,21 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
         "Figures: " + ", ".join(f"`{p.relative_to(out)}`" for p in demo_figures(out)), "",
     ]
     return "\n".join(lines)
+
+
+def scene_error_lines(report: EvalReport) -> list[str]:
+    """Markdown: the residual a perfect ranking would give, and the errors by range."""
+    rows = [f"| {b.lo_m:g}-{b.hi_m:g} |" if np.isfinite(b.hi_m) else f"| >= {b.lo_m:g} |"
+            for b in report.scene_error_by_range]
+    return [
+        "A perfect reliability ranking (each frame's half of lowest errors) would give "
+        f"{report.median_best_half_residual_m:.2f} m. Scene-coordinate errors by the voxels' "
+        "horizontal range from the sensor, over every frame:", "",
+        "| range m | voxels | median m | in the reliable half | its median m |",
+        "| --- | ---: | ---: | ---: | ---: |",
+        *[f"{row} {100 * b.share:.1f} % | {b.median_m:.2f} | {100 * b.reliable_share:.1f} % | "
+          f"{b.reliable_median_m:.2f} |"
+          for row, b in zip(rows, report.scene_error_by_range, strict=True)], ""]
 
 
 def demo_figures(out: Path) -> list[Path]:

@@ -304,3 +304,21 @@ def test_train_passes_the_ground_clearance(paths, monkeypatch):
     output = CliRunner().invoke(cli.app, ["train", "--help"]).output
     assert f"the demo's is {demo.DEMO_GROUND_CLEARANCE:g})" in " ".join(
         output.replace("│", " ").split())
+
+
+def test_the_max_range_reaches_the_projection(paths, monkeypatch, tmp_path, demo_configs):
+    import leader.demo as demo
+
+    assert _train_configs(paths, monkeypatch)["pre"].projection.max_range == 100.0
+    pre = _train_configs(paths, monkeypatch, "--max-range", "60")["pre"]
+    assert pre.projection.max_range == 60.0
+    runner = CliRunner()
+    result = runner.invoke(cli.app, ["demo", "--out", str(tmp_path), "--max-range", "60"])
+    assert result.exit_code == 0, result.output
+    assert demo_configs[-1].projection == dataclasses.replace(demo.DEMO_PROJECTION,
+                                                              max_range=60.0)
+    assert_refused(runner.invoke(cli.app, ["demo", "--max-range", "-5"]),
+                   "expected a finite number > 0, got -5.0")
+    help_text = " ".join(runner.invoke(cli.app, ["demo", "--help"]).output
+                         .replace("│", " ").split())
+    assert f"the demo's {demo.DEMO_PROJECTION.max_range:g}, the paper's" in help_text

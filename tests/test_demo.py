@@ -14,6 +14,7 @@ from leader.demo import (
     _solver_points,
     acceptance,
     demo_figures,
+    scene_error_lines,
 )
 from leader.errors import ConfigError
 
@@ -226,3 +227,20 @@ def test_the_demo_trains_the_steps_its_samples_voxels_ask_for(tmp_path):
     trained = train_demo_model(explicit, spec, root, tmp_path / "explicit",
                                demo_preprocess(explicit, spec), progress=False)
     assert trained.result.steps == 2 and trained.mean_voxels is None
+
+
+def test_the_report_gives_the_best_half_and_the_errors_by_range():
+    import numpy as np
+
+    from leader.eval.evaluate import EvalReport, FrameResult
+    from leader.eval.metrics import compute_metrics
+
+    # 100 voxels ranked backwards (largest errors first), the reliable half at 5 m
+    frame = FrameResult("s", 0, 0.1, 0.1, np.eye(4), 1.0,
+                        scene_errors_m=np.float32(np.arange(100)[::-1]),
+                        scene_ranges_m=np.float32(np.r_[np.full(50, 5.0), np.full(50, 95.0)]))
+    lines = scene_error_lines(EvalReport([frame], compute_metrics([0.1], [0.1]), {}))
+    assert "would give 24.50 m" in lines[0]
+    assert "| 0-10 | 50.0 % | 74.50 | 100.0 % | 74.50 |" in lines
+    assert "| 20-30 | 0.0 % | nan | 0.0 % | nan |" in lines
+    assert "| >= 80 | 50.0 % | 24.50 | 0.0 % | nan |" in lines

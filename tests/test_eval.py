@@ -141,9 +141,17 @@ def test_evaluate_writes_errors_summary_and_plots(dataset, tmp_path):
     assert summary["median_timings_ms"] == {"preprocess": 1.0, "network": 2.0, "select": 0.5,
                                             "solve": 4.0}
     assert summary["overall"]["mean_xy_m"] == pytest.approx(0.1)
-    for figure in ("position_error_cdf", "scene_error_by_reliability", "scene_error_histogram"):
+    for figure in ("position_error_cdf", "scene_error_by_reliability", "scene_error_histogram",
+                   "scene_error_by_range"):
         assert (tmp_path / "out" / f"{figure}.png").stat().st_size > 1000, figure
     np.testing.assert_allclose(report.frames[0].scene_errors_m, [0.3, 0.3, 5.0, 5.0], atol=1e-6)
+    # the voxels' horizontal ranges, in the same (reliability) order as their errors
+    np.testing.assert_allclose(report.frames[0].scene_ranges_m, [1, 2, 0, 32 ** 0.5], rtol=1e-6)
+    assert summary["median_best_half_residual_m"] == pytest.approx((0.3 + 5.0) / 2)
+    near, *rest = summary["scene_error_by_range"]
+    assert (near["lo_m"], near["hi_m"], near["share"]) == (0.0, 10.0, 1.0)
+    assert near["median_m"] == pytest.approx(2.65) and near["reliable_share"] == 1.0
+    assert [b["share"] for b in rest] == [0.0] * len(rest) and rest[-1]["hi_m"] == np.inf
 
 
 def test_cli_eval_on_cpu_writes_the_timing_split(dataset, tmp_path):
@@ -195,3 +203,39 @@ def test_the_reliable_half_residual_ignores_the_solvers_share():
     assert report.median_reliable_half_residual_m == pytest.approx((49.5 + 0.0) / 2)
     assert report.median_selected_residual_m == 7.0
     assert np.isnan(EvalReport([frame(None)], report.overall, {}).median_reliable_half_residual_m)
+
+
+def test_the_best_half_is_what_a_perfect_ranking_would_select():
+    from leader.eval.evaluate import EvalReport, FrameResult
+
+    def frame(errors):
+        return FrameResult("s", 0, 0.1, 0.1, np.eye(4), 1.0, scene_errors_m=np.float32(errors))
+
+    # ranked backwards: the reliable half holds the largest errors, the best half the smallest
+    report = EvalReport([frame(np.arange(200)[::-1])], compute_metrics([0.1], [0.1]), {})
+    assert report.median_reliable_half_residual_m == pytest.approx(149.5)
+    assert report.median_best_half_residual_m == pytest.approx(49.5)
+    ranked = EvalReport([frame(np.arange(200))], report.overall, {})
+    assert ranked.median_best_half_residual_m == ranked.median_reliable_half_residual_m
+    assert np.isnan(EvalReport([], report.overall, {}).median_best_half_residual_m)
+
+
+def test_errors_by_range_pools_frames_into_bands():
+    from leader.eval.scene import errors_by_range
+
+    # frame 1: 100 voxels by descending reliability, the reliable 50 at 5 m, the rest at 15 m;
+    # frame 2: 100 voxels at 95 m (the open last band)
+    errors = [np.arange(100.0), np.full(100, 7.0)]
+    ranges = [np.r_[np.full(50, 5.0), np.full(50, 15.0)], np.full(100, 95.0)]
+    bands = errors_by_range(errors, ranges, edges_m=(0.0, 10.0, 20.0, 80.0))
+    assert [(b.lo_m, b.hi_m) for b in bands] == [(0, 10), (10, 20), (20, 80), (80, np.inf)]
+    near, mid, empty, far = bands
+    assert near.share == pytest.approx(1 / 4) and near.median_m == pytest.approx(24.5)
+    assert near.reliable_share == 1.0 and near.reliable_median_m == pytest.approx(24.5)
+    assert mid.median_m == pytest.approx(74.5) and mid.reliable_share == 0.0
+    assert np.isnan(mid.reliable_median_m)
+    assert empty.share == 0.0 and np.isnan(empty.median_m) and empty.reliable_share == 0.0
+    assert far.share == pytest.approx(1 / 2) and far.median_m == 7.0
+    assert far.reliable_share == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="3 errors but 2 ranges"):
+        errors_by_range([np.zeros(3)], [np.zeros(2)])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from leader.eval import plots
+from leader.eval.scene import errors_by_range
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -37,16 +38,19 @@ def test_figures_are_written_with_titles(tmp_path, titles):
                          tmp_path / "cdf.png", "CDF of position error")
     plots.plot_error_by_reliability(errs, tmp_path / "rel.png", "Error by reliability")
     plots.plot_error_histogram(np.concatenate(errs), tmp_path / "hist.png", "Histogram")
-    for name in ("cdf.png", "rel.png", "hist.png"):
+    ranges = [rng.uniform(0, 100, 500) for _ in errs]
+    plots.plot_error_by_range(errors_by_range(errs, ranges), tmp_path / "range.png", "By range")
+    for name in ("cdf.png", "rel.png", "hist.png", "range.png"):
         assert _is_png(tmp_path / name), name
-    assert titles == ["CDF of position error", "Error by reliability", "Histogram"]
+    assert titles == ["CDF of position error", "Error by reliability", "Histogram", "By range"]
     assert not list(tmp_path.glob("*.tmp*"))  # written atomically
 
 
 def test_empty_inputs_still_give_a_figure(tmp_path):
     plots.plot_error_histogram([], tmp_path / "h.png", "no points")
     plots.plot_error_by_reliability([], tmp_path / "r.png", "no frames")
-    assert _is_png(tmp_path / "h.png") and _is_png(tmp_path / "r.png")
+    plots.plot_error_by_range(errors_by_range([], []), tmp_path / "b.png", "no voxels")
+    assert all(_is_png(tmp_path / f"{name}.png") for name in "hrb")
 
 
 def test_error_by_percentile_bins_sorted_errors():

@@ -19,11 +19,13 @@ from leader.data.specs import DatasetSpec
 from leader.errors import PoseError
 from leader.eval.metrics import PoseMetrics, compute_metrics, planar_errors
 from leader.eval.plots import (
+    plot_error_by_range,
     plot_error_by_reliability,
     plot_error_cdf,
     plot_error_histogram,
     plot_trajectory,
 )
+from leader.eval.scene import RangeBand, best_half_median, errors_by_range
 from leader.eval.yaw import scene_residuals
 from leader.geometry.se3 import matrix_to_quaternion, pose_error
 from leader.io import atomic_write_text
@@ -50,8 +52,10 @@ class FrameResult:
     yaw_error_deg: float = float("nan")  # |yaw difference| (inf: failed)
     timings_ms: dict[str, float] = field(default_factory=dict)  # per TIMED_STAGES
 
-    # Every voxel's scene-coordinate error, by descending reliability (for the figures).
+    # Every voxel's scene-coordinate error, by descending reliability (for the figures), and
+    # its horizontal range from the sensor in the same order.
     scene_errors_m: NDArray[np.float32] | None = None
+    scene_ranges_m: NDArray[np.float32] | None = None
 
     @property
     def quaternion_wxyz(self) -> NDArray[np.float64]:
@@ -82,6 +86,20 @@ class EvalReport:
         return float(np.median(vals)) if vals else float("nan")
 
     @property
+    def median_best_half_residual_m(self) -> float:
+        """The same for each frame's half of lowest errors: what a perfect ranking would give,
+        so the gap to :attr:`median_reliable_half_residual_m` is what the ranking loses."""
+        return best_half_median([e for r in self.frames if (e := r.scene_errors_m) is not None])
+
+    @property
+    def scene_error_by_range(self) -> list[RangeBand]:
+        """Scene-coordinate errors by the voxels' range from the sensor, over every frame."""
+        solved = [r for r in self.frames
+                  if r.scene_errors_m is not None and r.scene_ranges_m is not None]
+        return errors_by_range([r.scene_errors_m for r in solved],
+                               [r.scene_ranges_m for r in solved])
+
+    @property
     def median_timings_ms(self) -> dict[str, float]:
         """Median time of each stage over the solved frames (NaN: none)."""
         return {k: float(np.median(v)) if (v := [r.timings_ms[k] for r in self.frames
@@ -93,6 +111,8 @@ class EvalReport:
                 "per_sequence": {k: v.as_dict() for k, v in self.per_sequence.items()},
                 "median_selected_residual_m": self.median_selected_residual_m,
                 "median_reliable_half_residual_m": self.median_reliable_half_residual_m,
+                "median_best_half_residual_m": self.median_best_half_residual_m,
+                "scene_error_by_range": [b.as_dict() for b in self.scene_error_by_range],
                 "median_timings_ms": self.median_timings_ms}
 
 
@@ -112,11 +132,13 @@ def evaluate_frame(reloc: Relocalizer, spec: DatasetSpec, frame: Frame,
     t_err, r_err = pose_error(pred.pose, frame.pose_44)
     xy_err, yaw_err = planar_errors(pred.pose, frame.pose_44)
     residual_m = scene_residuals(pred, frame.pose_44)
-    by_reliability = residual_m[top_k_by_reliability(pred.reliability, len(residual_m))]
+    order = top_k_by_reliability(pred.reliability, len(residual_m))
+    ranges_m = np.linalg.norm(np.asarray(pred.local_points)[order, :2], axis=1)
     stages = {k: float(pred.timings_ms.get(k, np.nan)) for k in TIMED_STAGES}
     return FrameResult(frame.sequence, frame.timestamp, t_err, r_err, pred.pose,
                        pred.timings_ms["total"], float(np.median(residual_m[pred.selected])),
-                       xy_err, yaw_err, stages, by_reliability.astype(np.float32))
+                       xy_err, yaw_err, stages, residual_m[order].astype(np.float32),
+                       ranges_m.astype(np.float32))
 
 
 def evaluate(reloc: Relocalizer, spec: DatasetSpec, frames: Sequence[Frame],
@@ -181,3 +203,5 @@ def write_figures(report: EvalReport, out: Path) -> None:
     pooled = np.concatenate(scene) if scene else np.zeros(0)
     plot_error_histogram(pooled, out / "scene_error_histogram.png",
                          f"Scene-point errors of {len(pooled)} voxels in {len(scene)} frames")
+    plot_error_by_range(report.scene_error_by_range, out / "scene_error_by_range.png",
+                        "Median scene-point error by range from the sensor")

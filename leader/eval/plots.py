@@ -110,3 +110,22 @@ def plot_error_histogram(errors_m: ArrayLike, path: str | Path, title: str, bins
         ax.hist(np.clip(e, lo, hi), bins=np.geomspace(lo, hi, bins))
         ax.set_xscale("log")
     _save(plt, fig, path)
+
+
+def plot_error_by_range(bands, path: str | Path, title: str) -> None:
+    """Median scene-point error of each range band (``leader.eval.scene.RangeBand``), over all
+    voxels and over the reliable half; the bar labels give each band's share of the voxels."""
+    plt, fig, ax = _figure(title, "horizontal range from the sensor [m]",
+                           "median scene-point error [m]")
+    labels = [f"{b.lo_m:g}-{b.hi_m:g}" if np.isfinite(b.hi_m) else f">= {b.lo_m:g}"
+              for b in bands]
+    x = np.arange(len(bands))
+    every = ax.bar(x - 0.2, [b.median_m for b in bands], 0.4, label="all voxels")
+    ax.bar(x + 0.2, [b.reliable_median_m for b in bands], 0.4, label="reliable half")
+    ax.bar_label(every, labels=[f"{100 * b.share:.0f} %" for b in bands], fontsize=7)
+    heights = np.array([[b.median_m, b.reliable_median_m] for b in bands], dtype=np.float64)
+    if (heights[np.isfinite(heights)] > 0).any():  # errors span centimetres to 100 m
+        ax.set_yscale("log")
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
+    _save(plt, fig, path)

@@ -2,10 +2,13 @@
 
 Per scan: the median of ||c_hat - c_gt|| over all encoder-output voxels and over the reliable
 half that the solver gets (eq. selection); then the median over scans. Eval mode, no grad.
+Also what a perfect ranking would select (each scan's lowest-error half) and the errors by the
+voxels' range from the sensor, from per-frame errors sorted by reliability.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -15,7 +18,10 @@ import torch
 from leader.data.learning import TrainingSample
 from leader.loss import get_loss, raw_errors
 from leader.model import LeaderNet
-from leader.pose import select_reliable
+from leader.pose import select_reliable, selection_size
+
+#: Lower edges of the range bands of :func:`errors_by_range`, m (the last band is open).
+RANGE_EDGES_M = (0.0, 10.0, 20.0, 30.0, 40.0, 60.0, 80.0)
 
 
 @dataclass(frozen=True)
@@ -50,3 +56,58 @@ def median_errors(errors: Sequence[np.ndarray], scores: Sequence[np.ndarray],
     reliable = [np.median(err[select_reliable(u, select_ratio, min_points)])
                 for err, u in zip(errors, scores, strict=True)]
     return SceneErrors(float(np.median(medians)), float(np.median(reliable)), len(medians))
+
+
+def best_half_median(errors_by_reliability: Sequence[np.ndarray]) -> float:
+    """Median over frames of the median of each frame's lowest errors, as many as eq.
+    selection keeps: the residual a perfect reliability ranking would give (NaN: no frame)."""
+    vals = [float(np.median(np.sort(e)[:selection_size(len(e))]))
+            for e in errors_by_reliability if len(e)]
+    return float(np.median(vals)) if vals else float("nan")
+
+
+@dataclass(frozen=True)
+class RangeBand:
+    """Scene-coordinate errors of the output voxels whose horizontal range lies in [lo, hi)."""
+
+    lo_m: float
+    hi_m: float  # inf: the last band
+    share: float  # of all voxels
+    median_m: float  # NaN: no voxel
+    reliable_share: float  # of the band's voxels, in their frame's reliable half
+    reliable_median_m: float  # of those (NaN: none)
+
+    def as_dict(self) -> dict:
+        return {"lo_m": self.lo_m, "hi_m": self.hi_m, "share": self.share,
+                "median_m": self.median_m, "reliable_share": self.reliable_share,
+                "reliable_median_m": self.reliable_median_m}
+
+
+def errors_by_range(errors_by_reliability: Sequence[np.ndarray],
+                    ranges_by_reliability: Sequence[np.ndarray],
+                    edges_m: Sequence[float] = RANGE_EDGES_M) -> list[RangeBand]:
+    """Errors pooled over frames by range band; each frame's arrays are sorted by descending
+    reliability, so its first ``selection_size(n)`` voxels are its reliable half."""
+    err, rng, top = [], [], []
+    for e, r in zip(errors_by_reliability, ranges_by_reliability, strict=True):
+        if len(e) != len(r):
+            raise ValueError(f"errors_by_range: {len(e)} errors but {len(r)} ranges in a frame")
+        err.append(np.asarray(e, np.float64))
+        rng.append(np.asarray(r, np.float64))
+        top.append(np.arange(len(e)) < selection_size(len(e)))
+    err_n, rng_n, top_n = (np.concatenate(a) if a else np.zeros(0) for a in (err, rng, top))
+    top_n = top_n.astype(bool)
+    bounds = [*edges_m, np.inf]
+    return [_band(lo, hi, err_n, top_n, (rng_n >= lo) & (rng_n < hi))
+            for lo, hi in itertools.pairwise(bounds)]
+
+
+def _band(lo: float, hi: float, err_n: np.ndarray, top_n: np.ndarray, in_n: np.ndarray
+          ) -> RangeBand:
+    def median(mask: np.ndarray) -> float:
+        return float(np.median(err_n[mask])) if mask.any() else float("nan")
+
+    count = int(in_n.sum())
+    return RangeBand(float(lo), float(hi), count / len(err_n) if len(err_n) else 0.0,
+                     median(in_n), float(top_n[in_n].mean()) if count else 0.0,
+                     median(in_n & top_n))
