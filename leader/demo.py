@@ -101,7 +101,10 @@ class DemoConfig:
     # and 22 on worlds 0-2 it cut the mean median error from 1.01 to 0.93 m, the mean error
     # from 1.31 to 1.13 m, the mean orientation from 1.54 to 1.18 deg (<= 2 deg on every run)
     # and the selected-half residual by ~40 % (BENCHMARKS.md). The paper's grid:
-    # ``leader demo --voxel-size 0.2 --azimuth-bins 1024 --epochs 50``.
+    # ``leader demo --voxel-size 0.2 --azimuth-bins 1024 --epochs 50``. The range stays the
+    # paper's 100 m: 60 m (``--max-range 60``) lowered the median on five of six runs (worlds
+    # 0-2, 5 and 6; not world 6 at a second training seed), each change inside the spread over
+    # training seeds, and raised the orientation error on five (BENCHMARKS.md, "A 60 m range").
     projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
     # Three moved copies of each training scan (sensor moved ~1 m, turned): the encoder's
     # features are what fail on frames driven 0.5-2 m beside the training drives (a refitted
