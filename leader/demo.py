@@ -429,17 +429,15 @@ def _report_md(s: dict, normal, turned, yaw_rows, out: Path) -> str:
 
 def scene_error_lines(report: EvalReport) -> list[str]:
     """Markdown: the residual a perfect ranking would give, and the errors by range."""
-    rows = [f"| {b.lo_m:g}-{b.hi_m:g} |" if np.isfinite(b.hi_m) else f"| >= {b.lo_m:g} |"
-            for b in report.scene_error_by_range]
     return [
         "A perfect reliability ranking (each frame's half of lowest errors) would give "
         f"{report.median_best_half_residual_m:.2f} m. Scene-coordinate errors by the voxels' "
         "horizontal range from the sensor, over every frame:", "",
         "| range m | voxels | median m | in the reliable half | its median m |",
         "| --- | ---: | ---: | ---: | ---: |",
-        *[f"{row} {100 * b.share:.1f} % | {b.median_m:.2f} | {100 * b.reliable_share:.1f} % | "
-          f"{b.reliable_median_m:.2f} |"
-          for row, b in zip(rows, report.scene_error_by_range, strict=True)], ""]
+        *[f"| {b.label} | {100 * b.share:.1f} % | {b.median_m:.2f} | "
+          f"{100 * b.reliable_share:.1f} % | {b.reliable_median_m:.2f} |"
+          for b in report.scene_error_by_range], ""]
 
 
 def demo_figures(out: Path) -> list[Path]:

@@ -1,13 +1,19 @@
-"""Trajectory plots: ground truth black, prediction red, start marked by a star."""
+"""Evaluation figures: trajectories (ground truth black, prediction red, start a star), error
+CDFs, scene-point errors by reliability, by range and as a histogram."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from leader.io import atomic_path
+
+if TYPE_CHECKING:
+    from leader.eval.scene import RangeBand
 
 
 def plot_trajectory(gt_xy: ArrayLike, pred_xy: ArrayLike, path: str | Path, title: str = ""
@@ -112,13 +118,12 @@ def plot_error_histogram(errors_m: ArrayLike, path: str | Path, title: str, bins
     _save(plt, fig, path)
 
 
-def plot_error_by_range(bands, path: str | Path, title: str) -> None:
+def plot_error_by_range(bands: Sequence[RangeBand], path: str | Path, title: str) -> None:
     """Median scene-point error of each range band (``leader.eval.scene.RangeBand``), over all
     voxels and over the reliable half; the bar labels give each band's share of the voxels."""
     plt, fig, ax = _figure(title, "horizontal range from the sensor [m]",
                            "median scene-point error [m]")
-    labels = [f"{b.lo_m:g}-{b.hi_m:g}" if np.isfinite(b.hi_m) else f">= {b.lo_m:g}"
-              for b in bands]
+    labels = [b.label for b in bands]
     x = np.arange(len(bands))
     every = ax.bar(x - 0.2, [b.median_m for b in bands], 0.4, label="all voxels")
     ax.bar(x + 0.2, [b.reliable_median_m for b in bands], 0.4, label="reliable half")

@@ -77,6 +77,11 @@ class RangeBand:
     reliable_share: float  # of the band's voxels, in their frame's reliable half
     reliable_median_m: float  # of those (NaN: none)
 
+    @property
+    def label(self) -> str:
+        """``lo-hi`` in metres, or ``>= lo`` for the open last band."""
+        return f"{self.lo_m:g}-{self.hi_m:g}" if np.isfinite(self.hi_m) else f">= {self.lo_m:g}"
+
     def as_dict(self) -> dict:
         return {"lo_m": self.lo_m, "hi_m": self.hi_m, "share": self.share,
                 "median_m": self.median_m, "reliable_share": self.reliable_share,
