@@ -102,9 +102,10 @@ class DemoConfig:
     # from 1.31 to 1.13 m, the mean orientation from 1.54 to 1.18 deg (<= 2 deg on every run)
     # and the selected-half residual by ~40 % (BENCHMARKS.md). The paper's grid:
     # ``leader demo --voxel-size 0.2 --azimuth-bins 1024 --epochs 50``. The range stays the
-    # paper's 100 m: 60 m (``--max-range 60``) lowered the median on five of six runs (worlds
-    # 0-2, 5 and 6; not world 6 at a second training seed), each change inside the spread over
-    # training seeds, and raised the orientation error on five (BENCHMARKS.md, "A 60 m range").
+    # paper's 100 m: over twelve runs of worlds 0-2, 5 and 6 at training seeds 20-22, 60 m
+    # (``--max-range 60``) left the median level (0.383 -> 0.392 m) and raised the mean error
+    # (0.426 -> 0.470 m) and the orientation error (0.75 -> 0.93 deg; BENCHMARKS.md, "A 60 m
+    # range").
     projection: ProjectionConfig = field(default_factory=lambda: DEMO_PROJECTION)
     # Three moved copies of each training scan (sensor moved ~1 m, turned): the encoder's
     # features are what fail on frames driven 0.5-2 m beside the training drives (a refitted

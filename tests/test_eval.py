@@ -221,6 +221,7 @@ def test_the_best_half_is_what_a_perfect_ranking_would_select():
 
 
 def test_errors_by_range_pools_frames_into_bands():
+    from leader.errors import GeometryError
     from leader.eval.scene import errors_by_range
 
     # frame 1: 100 voxels by descending reliability, the reliable 50 at 5 m, the rest at 15 m;
@@ -237,5 +238,5 @@ def test_errors_by_range_pools_frames_into_bands():
     assert empty.share == 0.0 and np.isnan(empty.median_m) and empty.reliable_share == 0.0
     assert far.share == pytest.approx(1 / 2) and far.median_m == 7.0
     assert far.reliable_share == pytest.approx(0.5)
-    with pytest.raises(ValueError, match="3 errors but 2 ranges"):
+    with pytest.raises(GeometryError, match="3 errors but 2 ranges"):
         errors_by_range([np.zeros(3)], [np.zeros(2)])

@@ -25,11 +25,16 @@ from leader.eval.plots import (
     plot_error_histogram,
     plot_trajectory,
 )
-from leader.eval.scene import RangeBand, best_half_median, errors_by_range
+from leader.eval.scene import (
+    RangeBand,
+    best_half_median,
+    errors_by_range,
+    reliable_half_median,
+)
 from leader.eval.yaw import scene_residuals
 from leader.geometry.se3 import matrix_to_quaternion, pose_error
 from leader.io import atomic_write_text
-from leader.pose import selection_size, top_k_by_reliability
+from leader.pose import top_k_by_reliability
 from leader.relocalizer import Relocalizer
 
 ScanTransform = Callable[[NDArray[np.float64], Frame], NDArray[np.float64]]
@@ -81,15 +86,17 @@ class EvalReport:
     def median_reliable_half_residual_m(self) -> float:
         """Median over frames of the median residual of each frame's most reliable half (eq.
         selection at the paper's ratio), whichever share the solver got (NaN: none solved)."""
-        vals = [float(np.median(e[:selection_size(len(e))])) for r in self.frames
-                if (e := r.scene_errors_m) is not None and len(e)]
-        return float(np.median(vals)) if vals else float("nan")
+        return reliable_half_median(self.scene_errors())
 
     @property
     def median_best_half_residual_m(self) -> float:
         """The same for each frame's half of lowest errors: what a perfect ranking would give,
         so the gap to :attr:`median_reliable_half_residual_m` is what the ranking loses."""
-        return best_half_median([e for r in self.frames if (e := r.scene_errors_m) is not None])
+        return best_half_median(self.scene_errors())
+
+    def scene_errors(self) -> list[NDArray[np.float32]]:
+        """Each solved frame's voxel errors, by descending reliability."""
+        return [e for r in self.frames if (e := r.scene_errors_m) is not None]
 
     @property
     def scene_error_by_range(self) -> list[RangeBand]:
@@ -192,12 +199,13 @@ def write_report(report: EvalReport, frames: dict[tuple[str, int], Frame], out: 
 
 
 def write_figures(report: EvalReport, out: Path) -> None:
-    """Position-error CDF, scene-point error by reliability percentile, error histogram."""
+    """Position-error CDF, scene-point error by reliability percentile, error histogram and
+    scene-point error by range."""
     errors = {seq: [r.translation_error_m for r in report.frames if r.sequence == seq]
               for seq in report.per_sequence}
     plot_error_cdf(errors, out / "position_error_cdf.png",
                    f"CDF of position error over {len(report.frames)} frames")
-    scene = [r.scene_errors_m for r in report.frames if r.scene_errors_m is not None]
+    scene = report.scene_errors()
     plot_error_by_reliability(scene, out / "scene_error_by_reliability.png",
                               "Mean scene-point error by reliability percentile")
     pooled = np.concatenate(scene) if scene else np.zeros(0)

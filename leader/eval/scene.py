@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from leader.data.learning import TrainingSample
+from leader.errors import GeometryError
 from leader.loss import get_loss, raw_errors
 from leader.model import LeaderNet
 from leader.pose import select_reliable, selection_size
@@ -58,11 +59,23 @@ def median_errors(errors: Sequence[np.ndarray], scores: Sequence[np.ndarray],
     return SceneErrors(float(np.median(medians)), float(np.median(reliable)), len(medians))
 
 
+def reliable_half_median(errors_by_reliability: Sequence[np.ndarray]) -> float:
+    """Median over frames of the median of each frame's most reliable voxels, as many as eq.
+    selection keeps at the paper's ratio (each frame's errors by descending reliability)."""
+    return _median_of_halves(errors_by_reliability, by_error=False)
+
+
 def best_half_median(errors_by_reliability: Sequence[np.ndarray]) -> float:
-    """Median over frames of the median of each frame's lowest errors, as many as eq.
-    selection keeps: the residual a perfect reliability ranking would give (NaN: no frame)."""
-    vals = [float(np.median(np.sort(e)[:selection_size(len(e))]))
-            for e in errors_by_reliability if len(e)]
+    """The same over each frame's lowest errors: the residual a perfect reliability ranking
+    would give, so the gap to :func:`reliable_half_median` is what the ranking loses."""
+    return _median_of_halves(errors_by_reliability, by_error=True)
+
+
+def _median_of_halves(errors: Sequence[np.ndarray], by_error: bool) -> float:
+    """Median over the non-empty frames of each one's first ``selection_size`` errors, sorted
+    ascending first when ``by_error`` (NaN: no frame)."""
+    vals = [float(np.median((np.sort(e) if by_error else e)[:selection_size(len(e))]))
+            for e in errors if len(e)]
     return float(np.median(vals)) if vals else float("nan")
 
 
@@ -96,7 +109,7 @@ def errors_by_range(errors_by_reliability: Sequence[np.ndarray],
     err, rng, top = [], [], []
     for e, r in zip(errors_by_reliability, ranges_by_reliability, strict=True):
         if len(e) != len(r):
-            raise ValueError(f"errors_by_range: {len(e)} errors but {len(r)} ranges in a frame")
+            raise GeometryError(f"errors_by_range: {len(e)} errors but {len(r)} ranges in a frame")
         err.append(np.asarray(e, np.float64))
         rng.append(np.asarray(r, np.float64))
         top.append(np.arange(len(e)) < selection_size(len(e)))
